@@ -1,0 +1,1 @@
+"""Sub-commands of the ``segtrack`` CLI (see ``segtrack/cli.py``)."""

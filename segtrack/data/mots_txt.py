@@ -1,0 +1,190 @@
+"""KITTI MOTS and MOTSChallenge text format: read and write, one object per line.
+
+Each line is ``time_frame object_id class_id img_height img_width rle`` where ``rle`` is a COCO
+compressed RLE ``counts`` string (column-major, as pycocotools writes it). KITTI MOTS numbers
+frames from 0, MOTSChallenge from 1; in memory segtrack always numbers frames from 0, and
+``frame_base`` says how the file numbers them.
+
+``object_id = class_id * 1000 + instance`` in ground truth; ``10000`` (class 10) is the ignore
+region. Result files may use any positive id; the class is always read from column 3.
+
+Masks stay RLE strings until something needs pixels (:meth:`MotsObject.decode`).
+"""
+
+from __future__ import annotations
+
+import os
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Iterator
+
+import numpy as np
+from pycocotools import mask as mask_utils
+
+from segtrack.data.errors import MotsFormatError
+from segtrack.utils.atomic import atomic_open
+
+CAR = 1
+PEDESTRIAN = 2
+IGNORE = 10
+CLASS_NAMES: dict[int, str] = {CAR: "car", PEDESTRIAN: "pedestrian", IGNORE: "ignore"}
+CLASS_IDS: dict[str, int] = {name: cid for cid, name in CLASS_NAMES.items()}
+IGNORE_ID = 10000
+
+FRAME_BASE = {"kitti_mots": 0, "motschallenge": 1}
+
+
+@dataclass(frozen=True)
+class MotsObject:
+    """One object (or the ignore region) in one frame. ``frame`` is 0-based."""
+
+    frame: int
+    obj_id: int
+    class_id: int
+    height: int
+    width: int
+    rle: str
+
+    @property
+    def rle_dict(self) -> dict:
+        """The mask as a pycocotools RLE dict."""
+        return {"size": [self.height, self.width], "counts": self.rle.encode("ascii")}
+
+    def decode(self) -> np.ndarray:
+        """The mask as a ``uint8 [H, W]`` array of 0/1."""
+        return mask_utils.decode(self.rle_dict)
+
+    def area(self) -> int:
+        return int(mask_utils.area(self.rle_dict))
+
+    def bbox_xywh(self) -> tuple[float, float, float, float]:
+        """Tight box ``(x, y, w, h)`` in pixels; zeros for an empty mask."""
+        x, y, w, h = mask_utils.toBbox(self.rle_dict).tolist()
+        return (x, y, w, h)
+
+    @property
+    def is_ignore(self) -> bool:
+        return self.class_id == IGNORE
+
+
+def encode_mask(mask: np.ndarray) -> str:
+    """Encode a ``[H, W]`` binary mask as a COCO compressed RLE counts string."""
+    if mask.ndim != 2:
+        raise ValueError(f"encode_mask expects a [H, W] mask, got shape {tuple(mask.shape)}")
+    rle = mask_utils.encode(np.asfortranarray(mask.astype(np.uint8)))
+    return rle["counts"].decode("ascii")
+
+
+@dataclass
+class MotsSequence:
+    """All objects of one sequence, grouped by 0-based frame."""
+
+    name: str
+    frames: dict[int, list[MotsObject]] = field(default_factory=dict)
+    path: str | None = None
+
+    @classmethod
+    def from_objects(cls, name: str, objects: Iterable[MotsObject], path: str | None = None) -> "MotsSequence":
+        grouped: dict[int, list[MotsObject]] = defaultdict(list)
+        for obj in objects:
+            grouped[obj.frame].append(obj)
+        return cls(name=name, frames=dict(sorted(grouped.items())), path=path)
+
+    def objects(self) -> Iterator[MotsObject]:
+        for frame in sorted(self.frames):
+            yield from self.frames[frame]
+
+    def __len__(self) -> int:
+        """Number of object lines (ignore regions included)."""
+        return sum(len(objs) for objs in self.frames.values())
+
+    @property
+    def image_size(self) -> tuple[int, int] | None:
+        """``(height, width)`` of the first object, or ``None`` for an empty sequence."""
+        for objs in self.frames.values():
+            if objs:
+                return (objs[0].height, objs[0].width)
+        return None
+
+    def track_ids(self, class_id: int | None = None) -> set[int]:
+        return {o.obj_id for o in self.objects() if class_id is None or o.class_id == class_id}
+
+
+def _parse_int(token: str, column: str, path: str | os.PathLike, line_no: int) -> int:
+    try:
+        return int(token)
+    except ValueError:
+        raise MotsFormatError(path, line_no, f"{column} must be an integer, got {token!r}") from None
+
+
+def parse_mots_line(text: str, path: str | os.PathLike, line_no: int, frame_base: int = 0) -> MotsObject:
+    """Parse one line; errors name ``path:line_no``."""
+    parts = text.split()
+    if len(parts) != 6:
+        raise MotsFormatError(
+            path,
+            line_no,
+            f"expected 6 space-separated columns (time_frame object_id class_id img_height img_width rle), got {len(parts)}",
+        )
+    frame = _parse_int(parts[0], "time_frame", path, line_no) - frame_base
+    obj_id = _parse_int(parts[1], "object_id", path, line_no)
+    class_id = _parse_int(parts[2], "class_id", path, line_no)
+    height = _parse_int(parts[3], "img_height", path, line_no)
+    width = _parse_int(parts[4], "img_width", path, line_no)
+    if frame < 0:
+        raise MotsFormatError(path, line_no, f"time_frame {parts[0]} is below the first frame ({frame_base})")
+    if class_id not in CLASS_NAMES:
+        raise MotsFormatError(path, line_no, f"unknown class_id {class_id}; expected 1 (car), 2 (pedestrian) or 10 (ignore)")
+    if height <= 0 or width <= 0:
+        raise MotsFormatError(path, line_no, f"image size must be positive, got {height}x{width}")
+    return MotsObject(frame, obj_id, class_id, height, width, parts[5])
+
+
+def read_mots_txt(
+    path: str | os.PathLike,
+    frame_base: int = 0,
+    validate: bool = True,
+    name: str | None = None,
+) -> MotsSequence:
+    """Read one ``<seq>.txt`` file.
+
+    ``frame_base`` is 0 for KITTI MOTS, 1 for MOTSChallenge. With ``validate`` the file is checked
+    by :func:`segtrack.data.validation.validate_sequence` (RLE sizes, duplicate ids, overlaps,
+    constant image size) and the first problem raises :class:`MotsFormatError`.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: annotation file not found")
+    objects: list[MotsObject] = []
+    line_numbers: dict[tuple[int, int], int] = {}
+    with open(path, encoding="utf-8") as handle:
+        for line_no, text in enumerate(handle, start=1):
+            if not text.strip():
+                continue
+            obj = parse_mots_line(text, path, line_no, frame_base)
+            objects.append(obj)
+            line_numbers.setdefault((obj.frame, obj.obj_id), line_no)
+    seq = MotsSequence.from_objects(name or path.stem, objects, path=str(path))
+    if validate:
+        from segtrack.data.validation import validate_sequence
+
+        validate_sequence(seq, line_numbers=line_numbers)
+    return seq
+
+
+def format_mots_line(obj: MotsObject, frame_base: int = 0) -> str:
+    return f"{obj.frame + frame_base} {obj.obj_id} {obj.class_id} {obj.height} {obj.width} {obj.rle}"
+
+
+def write_mots_txt(
+    path: str | os.PathLike,
+    objects: MotsSequence | Iterable[MotsObject],
+    frame_base: int = 0,
+) -> None:
+    """Write objects sorted by frame (stable within a frame), atomically."""
+    items = list(objects.objects()) if isinstance(objects, MotsSequence) else list(objects)
+    items.sort(key=lambda o: o.frame)
+    with atomic_open(path, "w") as handle:
+        for obj in items:
+            handle.write(format_mots_line(obj, frame_base) + "\n")
