@@ -14,6 +14,7 @@ Masks stay RLE strings until something needs pixels (:meth:`MotsObject.decode`).
 from __future__ import annotations
 
 import os
+import warnings
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,7 +54,7 @@ class MotsObject:
 
     def decode(self) -> np.ndarray:
         """The mask as a ``uint8 [H, W]`` array of 0/1."""
-        return mask_utils.decode(self.rle_dict)
+        return decode_rles([self.rle_dict])[:, :, 0]
 
     def area(self) -> int:
         return int(mask_utils.area(self.rle_dict))
@@ -66,6 +67,26 @@ class MotsObject:
     @property
     def is_ignore(self) -> bool:
         return self.class_id == IGNORE
+
+
+# pycocotools 2.0.11 under NumPy 2 overflows in ``area`` for lists of 256 RLEs or more.
+_AREA_CHUNK = 255
+
+
+def rle_areas(rles: list[dict]) -> np.ndarray:
+    """``int64[N]`` pixel counts of pycocotools RLE dicts (no decoding)."""
+    if not rles:
+        return np.zeros(0, dtype=np.int64)
+    parts = [mask_utils.area(rles[i : i + _AREA_CHUNK]) for i in range(0, len(rles), _AREA_CHUNK)]
+    return np.concatenate(parts).astype(np.int64)
+
+
+def decode_rles(rles: list[dict]) -> np.ndarray:
+    """Decode pycocotools RLE dicts of one size to ``uint8 [H, W, N]`` (Fortran order)."""
+    with warnings.catch_warnings():
+        # pycocotools 2.0.11 passes copy=False to NumPy 2 on every decode; the warning is noise.
+        warnings.filterwarnings("ignore", message="__array__ implementation", category=DeprecationWarning)
+        return mask_utils.decode(rles)
 
 
 def encode_mask(mask: np.ndarray) -> str:
@@ -146,30 +167,34 @@ def read_mots_txt(
     frame_base: int = 0,
     validate: bool = True,
     name: str | None = None,
+    frame_range: tuple[int, int] | None = None,
 ) -> MotsSequence:
     """Read one ``<seq>.txt`` file.
 
     ``frame_base`` is 0 for KITTI MOTS, 1 for MOTSChallenge. With ``validate`` the file is checked
     by :func:`segtrack.data.validation.validate_sequence` (RLE sizes, duplicate ids, overlaps,
-    constant image size) and the first problem raises :class:`MotsFormatError`.
+    constant image size, and with ``frame_range = (first, last)``, 0-based inclusive as in a
+    seqmap, frames inside that range) and the first problem raises :class:`MotsFormatError`
+    naming ``path:line``. Blank lines are skipped; object order within a frame is kept.
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: annotation file not found")
     objects: list[MotsObject] = []
-    line_numbers: dict[tuple[int, int], int] = {}
+    # (frame, id) -> its lines in file order; more than one line is a duplicate id.
+    line_numbers: dict[tuple[int, int], list[int]] = {}
     with open(path, encoding="utf-8") as handle:
         for line_no, text in enumerate(handle, start=1):
             if not text.strip():
                 continue
             obj = parse_mots_line(text, path, line_no, frame_base)
             objects.append(obj)
-            line_numbers.setdefault((obj.frame, obj.obj_id), line_no)
+            line_numbers.setdefault((obj.frame, obj.obj_id), []).append(line_no)
     seq = MotsSequence.from_objects(name or path.stem, objects, path=str(path))
     if validate:
         from segtrack.data.validation import validate_sequence
 
-        validate_sequence(seq, line_numbers=line_numbers)
+        validate_sequence(seq, line_numbers=line_numbers, frame_range=frame_range)
     return seq
 
 
