@@ -1,0 +1,186 @@
+"""MOTS evaluation entry points: :func:`evaluate` (in memory) and :func:`evaluate_dirs` (folders).
+
+Both return the report of :mod:`segtrack.metrics.report`. No global state: each call reads,
+checks and scores its inputs; sequences are independent, so with ``workers > 1`` they are scored
+in a process pool (the parent only combines the per-sequence counts).
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Iterable
+
+from segtrack.data import CLASS_IDS, DatasetLayoutError, MotsSequence, read_mots_txt, read_seqmap
+from segtrack.metrics import clear_mots, hota, identity
+from segtrack.metrics.checks import check_sequence
+from segtrack.metrics.matching import check_iou_rule, prepare_sequence
+from segtrack.metrics.report import build_report
+
+EVAL_CLASSES = ("car", "pedestrian")
+
+
+def _class_map(classes: Iterable[str]) -> dict[str, int]:
+    classes = list(classes)
+    if not classes:
+        raise ValueError("classes: give at least one of car, pedestrian")
+    unknown = [c for c in classes if c not in EVAL_CLASSES]
+    if unknown:
+        raise ValueError(f"classes: unknown class(es) {', '.join(unknown)}; expected car and/or pedestrian")
+    return {c: CLASS_IDS[c] for c in dict.fromkeys(classes)}
+
+
+def evaluate_sequence(
+    gt: MotsSequence,
+    results: MotsSequence,
+    num_timesteps: int,
+    classes: dict[str, int],
+    iou_rule: str = "trackeval",
+    frame_base: int = 0,
+) -> dict[str, dict]:
+    """Check and score one sequence: ``{class: raw fields}`` (TrackEval names, fractions)."""
+    size = check_sequence(gt, num_timesteps, "ground truth", frame_base=frame_base)
+    check_sequence(results, num_timesteps, "results", image_size=size, frame_base=frame_base)
+    out: dict[str, dict] = {}
+    for name, data in prepare_sequence(gt, results, num_timesteps, classes, iou_rule).items():
+        raw: dict = {}
+        raw.update(clear_mots.clear_sequence(data, iou_rule))
+        raw.update(hota.hota_sequence(data))
+        raw.update(identity.identity_sequence(data, iou_rule))
+        raw.update(
+            {"GT_Dets": data.num_gt_dets, "GT_IDs": data.num_gt_ids, "Dets": data.num_tracker_dets, "IDs": data.num_tracker_ids}
+        )
+        out[name] = raw
+    return out
+
+
+def combine(per_sequence: dict[str, dict[str, dict]], classes: Iterable[str]) -> dict[str, dict]:
+    """Combine per-sequence raw fields into one raw result per class."""
+    combined: dict[str, dict] = {}
+    for cls in classes:
+        by_seq = {seq: res[cls] for seq, res in per_sequence.items()}
+        raw: dict = {}
+        raw.update(clear_mots.combine_sequences(by_seq))
+        raw.update(hota.combine_sequences(by_seq))
+        raw.update(identity.combine_sequences(by_seq))
+        for f in ("GT_Dets", "GT_IDs", "Dets", "IDs"):
+            raw[f] = sum(r[f] for r in by_seq.values())
+        combined[cls] = raw
+    return combined
+
+
+def _run(tasks: list[tuple], func, workers: int) -> list[dict]:
+    """Call ``func(*task[:-1])`` per task (the last item is a size, used to order the pool)."""
+    if workers <= 1 or len(tasks) <= 1:
+        return [func(*t[:-1]) for t in tasks]
+    # Largest sequences first so that the pool's last task is a short one.
+    order = sorted(range(len(tasks)), key=lambda i: -tasks[i][-1])
+    results: list[dict | None] = [None] * len(tasks)
+    with ProcessPoolExecutor(max_workers=min(workers, len(tasks))) as pool:
+        futures = {i: pool.submit(func, *tasks[i][:-1]) for i in order}
+        for i, fut in futures.items():
+            results[i] = fut.result()
+    return results  # type: ignore[return-value]
+
+
+def evaluate(
+    gt: dict[str, MotsSequence],
+    results: dict[str, MotsSequence],
+    seq_lengths: dict[str, int],
+    classes: Iterable[str] = EVAL_CLASSES,
+    iou_rule: str = "trackeval",
+    *,
+    allow_missing: bool = False,
+    workers: int = 1,
+) -> dict:
+    """Score ``results`` against ``gt`` on the sequences of ``seq_lengths`` (name -> frames).
+
+    Frames are 0-based; sequence ``s`` has frames ``0..seq_lengths[s]-1`` (for a KITTI seqmap,
+    ``last_frame + 1``, as TrackEval counts them). A sequence missing from ``results`` is an
+    error, or scored as empty with ``allow_missing``. Returns the report dict (ratios 0-100,
+    counts int). Raises ``MotsFormatError`` (a ``ValueError``) for invalid input.
+    """
+    check_iou_rule(iou_rule)
+    class_map = _class_map(classes)
+    tasks = []
+    for name, length in seq_lengths.items():
+        if name not in gt:
+            raise ValueError(f"ground truth has no sequence {name!r} (sequences: {', '.join(sorted(gt)) or 'none'})")
+        if name not in results:
+            if not allow_missing:
+                raise ValueError(f"results have no sequence {name!r}; pass allow_missing=True to score it as empty")
+            res_seq = MotsSequence(name=name)
+        else:
+            res_seq = results[name]
+        tasks.append((gt[name], res_seq, int(length), class_map, iou_rule, 0, len(gt[name]) + len(res_seq)))
+    scored = _run(tasks, evaluate_sequence, workers)
+    per_sequence = dict(zip(seq_lengths, scored))
+    return build_report(combine(per_sequence, class_map), per_sequence)
+
+
+def _gt_file(gt_dir: Path, seq: str) -> Path:
+    for candidate in (gt_dir / "instances_txt" / f"{seq}.txt", gt_dir / f"{seq}.txt"):
+        if candidate.is_file():
+            return candidate
+    raise DatasetLayoutError(
+        f"{gt_dir}: no ground truth for sequence {seq} (looked for {gt_dir / 'instances_txt' / (seq + '.txt')} "
+        f"and {gt_dir / (seq + '.txt')})"
+    )
+
+
+def _score_files(
+    gt_path: str, res_path: str | None, name: str, length: int, classes: dict[str, int], iou_rule: str, frame_base: int
+) -> dict:
+    gt = read_mots_txt(gt_path, frame_base=frame_base, validate=False, name=name)
+    if res_path is None:
+        res = MotsSequence(name=name)
+    else:
+        res = read_mots_txt(res_path, frame_base=frame_base, validate=False, name=name)
+    return evaluate_sequence(gt, res, length, classes, iou_rule, frame_base)
+
+
+def default_workers() -> int:
+    """Both cores where there are two (more rarely pays off: sequences are few and unequal)."""
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+def evaluate_dirs(
+    gt_dir: str | os.PathLike,
+    results_dir: str | os.PathLike,
+    seqmap_path: str | os.PathLike,
+    classes: Iterable[str] = EVAL_CLASSES,
+    iou_rule: str = "trackeval",
+    allow_missing: bool = False,
+    *,
+    frame_base: int = 0,
+    workers: int | None = None,
+) -> dict:
+    """Score the ``<seq>.txt`` files of ``results_dir`` against ``gt_dir`` on a seqmap's sequences.
+
+    ``gt_dir`` is a folder of ``<seq>.txt`` or a dataset root holding ``instances_txt/``. Sequence
+    lengths come from the seqmap (``last_frame + 1 - frame_base`` frames). ``frame_base`` is 0
+    for KITTI MOTS, 1 for MOTSChallenge files. ``workers`` defaults to :func:`default_workers`.
+    """
+    check_iou_rule(iou_rule)
+    class_map = _class_map(classes)
+    gt_dir, results_dir = Path(gt_dir), Path(results_dir)
+    if not gt_dir.is_dir():
+        raise DatasetLayoutError(f"{gt_dir}: ground-truth folder not found")
+    if not results_dir.is_dir():
+        raise DatasetLayoutError(f"{results_dir}: results folder not found")
+    entries = read_seqmap(seqmap_path)
+    tasks = []
+    for e in entries:
+        gt_path = _gt_file(gt_dir, e.name)
+        res_path: Path | None = results_dir / f"{e.name}.txt"
+        if not res_path.is_file():
+            if not allow_missing:
+                raise FileNotFoundError(f"{res_path}: results file for sequence {e.name} not found (use --allow-missing to score it as empty)")
+            res_path = None
+        length = e.last_frame + 1 - frame_base
+        size = gt_path.stat().st_size + (res_path.stat().st_size if res_path else 0)
+        tasks.append((str(gt_path), None if res_path is None else str(res_path), e.name, length, class_map, iou_rule, frame_base, size))
+    scored = _run(tasks, _score_files, default_workers() if workers is None else workers)
+    per_sequence = {e.name: s for e, s in zip(entries, scored)}
+    return build_report(combine(per_sequence, class_map), per_sequence)
