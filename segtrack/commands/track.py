@@ -1,0 +1,105 @@
+"""``segtrack track`` (= ``python infer.py``): run a trained checkpoint on a video, folder or dataset.
+
+Writes into ``--out``: ``<seq>.txt`` (KITTI MOTS), ``<seq>_overlay.mp4`` (unless ``--no-video``),
+``instances/<seq>/<frame:06d>.png`` (with ``--png``) and ``summary.json``; the folder appears only
+when the whole run succeeds. See :mod:`segtrack.inference.runner` for the details.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from segtrack.cli import CommandError
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _size(text: str) -> tuple[int, int]:
+    parts = text.lower().split("x")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"expected HEIGHTxWIDTH (e.g. 192x320), got {text!r}")
+    return (_positive_int(parts[0]), _positive_int(parts[1]))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--checkpoint", required=True, metavar="CKPT", help="segtrack checkpoint (.ckpt) written by training")
+    parser.add_argument(
+        "--source",
+        required=True,
+        metavar="PATH",
+        help="video file, folder of images, KITTI sequence folder (image_02/<seq>) or dataset root (with image_02/)",
+    )
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder (refused if it exists, unless --overwrite)")
+    parser.add_argument(
+        "--tracker",
+        metavar="YAML",
+        default=None,
+        help="tracker config (default: the one stored in the checkpoint, else configs/tracker/default.yaml's values)",
+    )
+    parser.add_argument("--seqmap", metavar="FILE", default=None, help="with a dataset root: the sequences and frame ranges to run")
+    parser.add_argument("--window", type=_positive_int, default=None, metavar="T", help="frames per network window (default 8)")
+    parser.add_argument(
+        "--keep",
+        type=_positive_int,
+        default=None,
+        metavar="K",
+        help="frames emitted per window, 1..T (default: by temporal module; bilstm T/2, conv3d T-2*layers, else T)",
+    )
+    parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
+    parser.add_argument("--half", action="store_true", help="float16 autocast (CUDA only)")
+    parser.add_argument("--png", action="store_true", help="also write 16-bit PNG instance maps")
+    parser.add_argument("--no-video", action="store_true", help="do not write the overlay video")
+    parser.add_argument("--trajectories", action="store_true", help="draw each track's recent path in the overlay video")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    parser.add_argument("--max-frames", type=_positive_int, default=None, metavar="N", help="read at most N frames of each sequence")
+    parser.add_argument("--input-size", type=_size, default=None, metavar="HxW", help="network input size (default: from the checkpoint's config)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar (warnings are still printed)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from segtrack.inference import track_source
+
+    device = str(args.device)
+    if not (device == "cpu" or device == "cuda" or (device.startswith("cuda:") and device[5:].isdigit())):
+        raise CommandError(f"--device: expected cpu, cuda or cuda:N, got {device!r}")
+    try:
+        summary = track_source(
+            args.checkpoint,
+            args.source,
+            args.out,
+            tracker_config=args.tracker,
+            window=args.window,
+            keep=args.keep,
+            device=device,
+            half=args.half,
+            write_png=args.png,
+            write_video=not args.no_video,
+            trajectories=args.trajectories,
+            overwrite=args.overwrite,
+            seqmap=args.seqmap,
+            progress=not args.quiet,
+            max_frames=args.max_frames,
+            input_size=args.input_size,
+        )
+    except OSError as err:
+        if isinstance(err, (FileNotFoundError, FileExistsError)):
+            raise
+        raise CommandError(str(err)) from err
+    skipped = sum(len(s["skipped_frames"]) for s in summary["sequences"].values())
+    note = f", {skipped} corrupt frame(s) skipped" if skipped else ""
+    print(
+        f"wrote {args.out}: {len(summary['sequences'])} sequence(s), {summary['frames']} frames, "
+        f"{summary['tracks']['car']} car / {summary['tracks']['pedestrian']} pedestrian tracks, "
+        f"{summary['fps']:.2f} fps{note}",
+        file=sys.stdout,
+    )
+    return 0
