@@ -25,3 +25,14 @@ def car_video() -> Path:
     if not CAR_VIDEO.is_file():
         pytest.skip(f"real video not found at {CAR_VIDEO} (set SEGTRACK_SHARED_DATA)")
     return CAR_VIDEO
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # The suite runs tiny convolutions on a 2-core machine: one intra-op thread is much faster
+    # there than the default (thread start-up dominates), and keeps parallel helpers from
+    # oversubscribing the cores.
+    try:
+        import torch
+    except ImportError:  # the data/metrics layers do not need torch
+        return
+    torch.set_num_threads(1)
