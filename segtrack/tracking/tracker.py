@@ -1,0 +1,190 @@
+"""The tracker: per class, match detections to tracks, then update, age and start tracks.
+
+One :class:`Tracker` tracks one sequence; call :meth:`Tracker.reset` (or make a new tracker)
+before the next. Ids come from the instance: they start at 1, are shared by all classes (so
+they are unique within a frame whatever the class), are never reused and skip 10000 (the
+KITTI MOTS ignore id).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from segtrack.data.mots_txt import IGNORE_ID
+from segtrack.tracking.config import ClassTrackerConfig, TrackerConfig
+from segtrack.tracking.detections import FrameDetections
+from segtrack.tracking.kalman_filter import KalmanFilter, xyxy_to_xyah
+from segtrack.tracking.matching import (
+    AssignmentResult,
+    combined_cost,
+    embedding_distance,
+    mask_boxes,
+    mask_iou,
+    matching_cascade,
+    min_cost_matching,
+)
+from segtrack.tracking.output import TrackedObject, make_disjoint
+from segtrack.tracking.track import Track
+
+# combined_cost() normalises every admissible cost into [0, 1]; gated pairs are inf.
+MAX_COST = 1.0
+
+
+class Tracker:
+    """Online multi-object tracker over :class:`FrameDetections`, one frame per :meth:`update`."""
+
+    def __init__(self, config: TrackerConfig | None = None) -> None:
+        self.config = config if config is not None else TrackerConfig()
+        self.config.validate()
+        self.kalman: KalmanFilter | None = None
+        if self.config.kalman:
+            self.kalman = KalmanFilter(
+                self.config.std_weight_position,
+                self.config.std_weight_velocity,
+                self.config.std_weight_aspect,
+                nsa=self.config.nsa,
+            )
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all tracks and restart ids at 1 (a new sequence)."""
+        self.tracks: list[Track] = []
+        self._next_id = 1
+        self.frame_count = 0
+        self._image_size: tuple[int, int] | None = None
+        self._embedding_dim: int | None = None
+
+    def update(self, detections: FrameDetections) -> list[TrackedObject]:
+        """Track one frame; returns the confirmed tracks matched in it, masks made disjoint."""
+        self._check_frame(detections)
+        for track in self.tracks:
+            track.predict(self.kalman)
+        areas = detections.mask_areas()
+        for class_id, options in self.config.classes.items():
+            dets = self._filter_detections(detections, areas, class_id, options)
+            track_indices = [i for i, t in enumerate(self.tracks) if t.class_id == class_id]
+            matches, unmatched_tracks, unmatched_dets = self._match(track_indices, dets, options)
+            for ti, di in matches:
+                self._update_track(self.tracks[ti], dets, di)
+            for ti in unmatched_tracks:
+                self.tracks[ti].mark_missed()
+            for di in unmatched_dets:
+                self._start_track(dets, di, class_id, options)
+        self.tracks = [t for t in self.tracks if not t.is_deleted]
+        self.frame_count += 1
+        return self._output()
+
+    # -- steps -------------------------------------------------------------------------------
+
+    def _check_frame(self, detections: FrameDetections) -> None:
+        if not isinstance(detections, FrameDetections):
+            raise TypeError(f"Tracker.update expects FrameDetections, got {type(detections).__name__}")
+        size = (detections.height, detections.width)
+        if self._image_size is None:
+            self._image_size = size
+        elif size != self._image_size:
+            raise ValueError(
+                f"Tracker.update: frame {self.frame_count} has size {size}, the sequence so far {self._image_size}; "
+                "call reset() between sequences"
+            )
+        if len(detections):
+            if self._embedding_dim is None:
+                self._embedding_dim = detections.embedding_dim
+            elif detections.embedding_dim != self._embedding_dim:
+                raise ValueError(
+                    f"Tracker.update: frame {self.frame_count} has {detections.embedding_dim}-d embeddings, "
+                    f"earlier frames {self._embedding_dim}-d"
+                )
+
+    @staticmethod
+    def _filter_detections(
+        detections: FrameDetections, areas: np.ndarray, class_id: int, options: ClassTrackerConfig
+    ) -> FrameDetections:
+        """This class's detections that pass the score and mask-area (``areas [N]``) thresholds."""
+        keep = (detections.labels == class_id) & (detections.scores >= options.score_threshold) & (areas >= options.min_mask_area)
+        return detections.select(np.flatnonzero(keep))
+
+    def _match(self, track_indices: Sequence[int], dets: FrameDetections, options: ClassTrackerConfig) -> AssignmentResult:
+        def cost_fn(tracks: Sequence[int], det_indices: Sequence[int]) -> np.ndarray:
+            return self._cost(tracks, dets, det_indices, options)
+
+        all_dets = list(range(len(dets)))
+        if self.config.matching == "cascade":
+            time_since_update = [t.time_since_update for t in self.tracks]
+            return matching_cascade(cost_fn, MAX_COST, time_since_update, list(track_indices), all_dets)
+        return min_cost_matching(cost_fn, MAX_COST, list(track_indices), all_dets)
+
+    def _cost(self, track_indices: Sequence[int], dets: FrameDetections, det_indices: Sequence[int], options: ClassTrackerConfig) -> np.ndarray:
+        """Cost ``[len(track_indices), len(det_indices)]`` (see :func:`matching.combined_cost`)."""
+        tracks = [self.tracks[i] for i in track_indices]
+        det_idx = np.asarray(det_indices, dtype=np.int64)
+        appearance = embedding_distance(np.stack([t.embedding for t in tracks]), dets.embeddings[det_idx])
+        motion = None
+        if self.kalman is not None:
+            measurements = xyxy_to_xyah(dets.boxes[det_idx])
+            motion = np.stack([self.kalman.gating_distance(t.mean, t.covariance, measurements) for t in tracks])
+        iou = None
+        if self.config.mask_iou_weight > 0.0:
+            for t in tracks:
+                if t.mask_box is None:  # computed once per matched mask, not once per frame
+                    t.mask_box = mask_boxes(t.mask[None])[0]
+            iou = mask_iou(np.stack([t.mask for t in tracks]), dets.masks[det_idx], np.stack([t.mask_box for t in tracks]))
+        return combined_cost(
+            appearance,
+            options.max_embedding_distance,
+            motion=motion,
+            gating_threshold=self.config.gating_threshold,
+            motion_weight=self.config.motion_weight,
+            iou=iou,
+            iou_weight=self.config.mask_iou_weight,
+        )
+
+    def _update_track(self, track: Track, dets: FrameDetections, index: int) -> None:
+        track.update(
+            dets.embeddings[index],
+            dets.masks[index],
+            dets.boxes[index],
+            float(dets.scores[index]),
+            self.config.embedding_update,
+            self.config.ema_momentum,
+            self.kalman,
+        )
+
+    def _start_track(self, dets: FrameDetections, index: int, class_id: int, options: ClassTrackerConfig) -> None:
+        track = Track(
+            track_id=self._new_id(),
+            class_id=class_id,
+            embedding=dets.embeddings[index],
+            mask=dets.masks[index],
+            box=dets.boxes[index],
+            score=float(dets.scores[index]),
+            n_init=self.config.n_init,
+            keep_alive=options.keep_alive,
+            kalman=self.kalman,
+        )
+        self.tracks.append(track)
+
+    def _new_id(self) -> int:
+        if self._next_id == IGNORE_ID:  # 10000 means "ignore region" to the evaluators
+            self._next_id += 1
+        track_id = self._next_id
+        self._next_id += 1
+        return track_id
+
+    def _output(self) -> list[TrackedObject]:
+        """Confirmed tracks matched this frame; overlaps go to the higher score, then the
+        per-class minimum area applies again (overlap removal can shrink a mask)."""
+        live = [t for t in self.tracks if t.is_confirmed and t.time_since_update == 0]
+        if not live:
+            return []
+        masks = make_disjoint(np.stack([t.mask for t in live]), np.array([t.score for t in live]))
+        out: list[TrackedObject] = []
+        for track, mask in zip(live, masks):
+            area = int(np.count_nonzero(mask))
+            if area == 0 or area < self.config.classes[track.class_id].min_mask_area:
+                continue
+            out.append(TrackedObject(track.track_id, track.class_id, track.score, mask, track.box.copy()))
+        return out
+

@@ -1,0 +1,59 @@
+"""The tracker on oracle detections from real KITTI MOTS ground truth (bench/oracle_tracking.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+from segtrack.data import MotsSequence, read_mots_txt
+from segtrack.tracking import TrackerConfig
+
+BENCH = Path(__file__).resolve().parents[1] / "bench" / "oracle_tracking.py"
+FRAMES = 40
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("oracle_tracking", BENCH)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("oracle_tracking", module)  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def gt_0014(kitti_mots_dir: Path) -> MotsSequence:
+    seq = read_mots_txt(kitti_mots_dir / "instances_txt" / "0014.txt", name="0014")
+    return MotsSequence(name="0014", frames={t: objs for t, objs in seq.frames.items() if t < FRAMES})
+
+
+def _score(bench, gt: MotsSequence, noise, config: TrackerConfig, seed: int = 3) -> dict:
+    evaluate = pytest.importorskip("segtrack.metrics").evaluate
+    frames = bench.make_oracle_detections(gt, FRAMES, noise, seed=seed)
+    height, width = gt.image_size
+    result, seconds = bench.run_tracker(config, gt.name, frames, height, width)
+    assert seconds > 0
+    return evaluate({gt.name: gt}, {gt.name: result}, {gt.name: FRAMES})
+
+
+def test_perfect_detections_score_100(gt_0014: MotsSequence) -> None:
+    bench = _bench()
+    report = _score(bench, gt_0014, bench.Noise(0.0, 0.0, 0.0, 0.0), TrackerConfig())
+    for cls in ("car", "pedestrian"):
+        assert report[cls]["sMOTSA"] == pytest.approx(100.0)
+        assert report[cls]["IDS"] == 0
+
+
+def test_keep_alive_bridges_dropped_detections(gt_0014: MotsSequence) -> None:
+    bench = _bench()
+    noise = bench.Noise(drop=0.3, morph=0.0, embedding=0.0, fp=0.0)
+    kept = _score(bench, gt_0014, noise, TrackerConfig())
+    forgetful = TrackerConfig()
+    forgetful.classes = {cid: dataclasses.replace(cc, keep_alive=0) for cid, cc in forgetful.classes.items()}
+    lost = _score(bench, gt_0014, noise, forgetful)
+    assert kept["car"]["IDS"] == 0
+    assert lost["car"]["IDS"] > 0  # every gap starts a new id
+    assert kept["car"]["sMOTSA"] > lost["car"]["sMOTSA"]
