@@ -23,7 +23,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from segtrack.data import MotsObject, MotsSequence, read_mots_txt, read_seqmap, write_seqmap  # noqa: E402
-from segtrack.metrics import evaluate_dirs  # noqa: E402
+from segtrack.metrics import COUNT_KEYS, evaluate_dirs  # noqa: E402
+from segtrack.metrics.evaluate import default_workers  # noqa: E402
 from segtrack.metrics.reference import TRACKER, run_trackeval, write_trackeval_layout  # noqa: E402
 
 
@@ -42,7 +43,8 @@ def main() -> int:
     parser.add_argument("--data", default=str(REPO.parent / "shared" / "data" / "kitti_mots"))
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--workers", type=int, default=None, help="segtrack processes (default: up to 2)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="segtrack processes (default: as segtrack eval chooses, see default_workers)")
     args = parser.parse_args()
 
     data = Path(args.data)
@@ -56,24 +58,35 @@ def main() -> int:
         seqmap = Path(tmp) / "val.seqmap"
         write_seqmap(seqmap, entries)
         res_dir = trackers_dir / TRACKER / "data"
+        size = sum(p.stat().st_size for p in (gt_dir / "label_02").glob("*.txt")) + sum(p.stat().st_size for p in res_dir.glob("*.txt"))
+        workers = default_workers(size) if args.workers is None else args.workers
         ours_s, theirs_s = float("inf"), float("inf")
         for _ in range(args.repeats):
             # Alternate the two so that load from other processes hits both alike.
             t0 = time.perf_counter()
-            ours = evaluate_dirs(gt_dir / "label_02", res_dir, seqmap, workers=args.workers)
+            ours = evaluate_dirs(gt_dir / "label_02", res_dir, seqmap, workers=workers)
             ours_s = min(ours_s, time.perf_counter() - t0)
             t0 = time.perf_counter()
             theirs = run_trackeval(gt_dir, trackers_dir, lengths)
             theirs_s = min(theirs_s, time.perf_counter() - t0)
-    for cls in ("car", "pedestrian"):
-        if abs(ours[cls]["HOTA"] - theirs[cls]["HOTA"]) > 1e-6 or ours[cls]["TP"] != theirs[cls]["TP"]:
-            print(f"warning: results differ for {cls}", file=sys.stderr)
+    # A speed-up only counts when the numbers agree (every combined entry, as the parity tests).
+    differ = [
+        f"{cls} {key}: segtrack {ours[cls][key]} TrackEval {theirs[cls][key]}"
+        for cls in ("car", "pedestrian")
+        for key in ours[cls]
+        if (ours[cls][key] != theirs[cls][key] if key in COUNT_KEYS else abs(ours[cls][key] - theirs[cls][key]) > 1e-6)
+    ]
+    for line in differ:
+        print(f"error: results differ: {line}", file=sys.stderr)
     out = {"segtrack_s": round(ours_s, 4), "trackeval_s": round(theirs_s, 4), "speedup": round(theirs_s / ours_s, 3)}
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"segtrack eval: {ours_s:.3f} s   TrackEval: {theirs_s:.3f} s   speedup: {theirs_s / ours_s:.2f}x")
-    return 0
+        print(
+            f"segtrack eval: {ours_s:.3f} s ({workers} process{'es' if workers > 1 else ''})   "
+            f"TrackEval: {theirs_s:.3f} s   speedup: {theirs_s / ours_s:.2f}x"
+        )
+    return 1 if differ else 0
 
 
 if __name__ == "__main__":

@@ -10,8 +10,8 @@ import pytest
 from segtrack.cli import main
 from segtrack.data import MotsFormatError, MotsObject, MotsSequence, encode_mask, write_mots_txt, write_seqmap
 from segtrack.data.seqmap import SeqmapEntry
+from segtrack.data.validation import decode_rle_counts
 from segtrack.metrics import evaluate
-from segtrack.metrics.rle_check import rle_totals
 
 H, W = 4, 8
 
@@ -90,7 +90,8 @@ def test_iou_exactly_half_under_both_rules():
 
 def test_rle_totals_flags_bad_strings():
     good = encode_mask(box(1, 3))
-    totals, problems = rle_totals([good, good[:-1] + "\x7f", "", good + "3"])
+    decoded = decode_rle_counts([good, good[:-1] + "\x7f", "", good + "3"])
+    totals, problems = decoded.totals, decoded.problems
     assert totals[0] == H * W and problems[0] is None
     assert problems[1] is not None and totals[2] == 0 and totals[3] != H * W
 

@@ -21,7 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--allow-missing", action="store_true", help="score a missing results file as empty results")
     parser.add_argument("--frame-base", type=int, choices=(0, 1), default=0,
                         help="first frame number in the files: 0 for KITTI MOTS, 1 for MOTSChallenge")
-    parser.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="processes over sequences (default: 2 when the input is large and a second core is idle, else 1)")
 
 
 def run(args: argparse.Namespace) -> int:

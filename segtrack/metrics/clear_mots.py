@@ -60,8 +60,8 @@ def clear_matches(data: ClassSequence, iou_rule: str) -> tuple[np.ndarray, np.nd
                 prev_gt, prev_tr = gt[sel], tr[sel]
         prev_of_gt = np.full(data.num_gt_ids, -1, dtype=np.int64)
         prev_of_gt[prev_gt] = prev_tr
-        similarity = data.similarity[t]
-        gt_ids_t, tr_ids_t = data.gt_ids[t], data.tracker_ids[t]
+        similarity = data.frame_similarity(t)
+        gt_ids_t, tr_ids_t = data.frame_gt_ids(t), data.frame_tracker_ids(t)
         score = 1000.0 * (tr_ids_t[np.newaxis, :] == prev_of_gt[gt_ids_t][:, np.newaxis]) + similarity
         score[~is_match(similarity, iou_rule)] = 0
         rows, cols = linear_sum_assignment(-score)

@@ -13,8 +13,8 @@ from pathlib import Path
 from typing import Iterable
 
 from segtrack.data import CLASS_IDS, DatasetLayoutError, MotsSequence, read_mots_txt, read_seqmap
+from segtrack.data.validation import validate_sequence
 from segtrack.metrics import clear_mots, hota, identity
-from segtrack.metrics.checks import check_sequence
 from segtrack.metrics.matching import check_iou_rule, prepare_sequence
 from segtrack.metrics.report import build_report
 
@@ -39,11 +39,21 @@ def evaluate_sequence(
     iou_rule: str = "trackeval",
     frame_base: int = 0,
 ) -> dict[str, dict]:
-    """Check and score one sequence: ``{class: raw fields}`` (TrackEval names, fractions)."""
-    size = check_sequence(gt, num_timesteps, "ground truth", frame_base=frame_base)
-    check_sequence(results, num_timesteps, "results", image_size=size, frame_base=frame_base)
+    """Check and score one sequence: ``{class: raw fields}`` (TrackEval names, fractions).
+
+    Both sides go through :func:`segtrack.data.validation.validate_sequence` (frames inside
+    ``0..num_timesteps-1``, one image size, the results' equal to the ground truth's, unique ids
+    and disjoint masks per frame, well-formed RLE); matching reuses the masks it decoded.
+    """
+    gt_masks = validate_sequence(gt, num_frames=num_timesteps, role="ground truth", frame_base=frame_base)
+    results_masks = validate_sequence(
+        results, num_frames=num_timesteps, role="results", frame_base=frame_base, image_size=gt_masks.image_size
+    )
+    prepared = prepare_sequence(
+        gt, results, num_timesteps, classes, iou_rule, gt_masks=gt_masks, results_masks=results_masks
+    )
     out: dict[str, dict] = {}
-    for name, data in prepare_sequence(gt, results, num_timesteps, classes, iou_rule).items():
+    for name, data in prepared.items():
         raw: dict = {}
         raw.update(clear_mots.clear_sequence(data, iou_rule))
         raw.update(hota.hota_sequence(data))
@@ -140,9 +150,26 @@ def _score_files(
     return evaluate_sequence(gt, res, length, classes, iou_rule, frame_base)
 
 
-def default_workers() -> int:
-    """Both cores where there are two (more rarely pays off: sequences are few and unequal)."""
-    return max(1, min(2, os.cpu_count() or 1))
+# Below this much input (bytes of ground truth and results) a pool costs more than it saves:
+# the whole KITTI MOTS val split (about 6 MB) takes well under a second of CPU in one process.
+POOL_MIN_BYTES = 2_000_000
+
+
+def default_workers(total_bytes: int | None = None) -> int:
+    """Processes for :func:`evaluate_dirs` when the caller gives none: 1 or 2.
+
+    Two only where a pool pays: at least :data:`POOL_MIN_BYTES` of input and a second core that
+    is idle (one-minute load average below ``cores - 1``); more rarely helps, as sequences are
+    few and unequal. The choice changes speed only, never the numbers.
+    """
+    if total_bytes is not None and total_bytes < POOL_MIN_BYTES:
+        return 1
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):
+        load = 0.0
+    return 2 if cores >= 2 and load < cores - 1 else 1
 
 
 def evaluate_dirs(
@@ -160,7 +187,8 @@ def evaluate_dirs(
 
     ``gt_dir`` is a folder of ``<seq>.txt`` or a dataset root holding ``instances_txt/``. Sequence
     lengths come from the seqmap (``last_frame + 1 - frame_base`` frames). ``frame_base`` is 0
-    for KITTI MOTS, 1 for MOTSChallenge files. ``workers`` defaults to :func:`default_workers`.
+    for KITTI MOTS, 1 for MOTSChallenge files. ``workers`` (processes over sequences) defaults to
+    :func:`default_workers`.
     """
     check_iou_rule(iou_rule)
     class_map = _class_map(classes)
@@ -181,6 +209,8 @@ def evaluate_dirs(
         length = e.last_frame + 1 - frame_base
         size = gt_path.stat().st_size + (res_path.stat().st_size if res_path else 0)
         tasks.append((str(gt_path), None if res_path is None else str(res_path), e.name, length, class_map, iou_rule, frame_base, size))
-    scored = _run(tasks, _score_files, default_workers() if workers is None else workers)
+    if workers is None:
+        workers = default_workers(sum(t[-1] for t in tasks))
+    scored = _run(tasks, _score_files, workers)
     per_sequence = {e.name: s for e, s in zip(entries, scored)}
     return build_report(combine(per_sequence, class_map), per_sequence)

@@ -52,15 +52,14 @@ def hota_sequence(data: ClassSequence) -> dict:
 
     # Soft matches: normalised IoU is 1.0 for a pair alone in its row and column.
     sim_iou = np.ones(ps.size)
-    pair_index_of_frame = {}
+    similarities: dict[int, np.ndarray] = {}  # conflict frame -> its IoU matrix
     if conflicts.size:
         conflict_idx = np.flatnonzero(in_conflict)
         starts = np.flatnonzero(np.concatenate(([True], frame[conflict_idx][1:] != frame[conflict_idx][:-1])))
         bounds = np.append(starts, conflict_idx.size)
         for k, t in enumerate(frame[conflict_idx][starts].tolist()):
             idx = conflict_idx[bounds[k] : bounds[k + 1]]
-            pair_index_of_frame[t] = idx
-            similarity = data.similarity[t]
+            similarity = similarities[t] = data.frame_similarity(t)
             denom = similarity.sum(0)[np.newaxis, :] + similarity.sum(1)[:, np.newaxis] - similarity
             sim_iou[idx] = similarity[row[idx], col[idx]] / denom[row[idx], col[idx]]
     potential = np.zeros((n_gt, n_tr))
@@ -72,8 +71,8 @@ def hota_sequence(data: ClassSequence) -> dict:
     # Matches: every overlapping pair outside conflict frames, the Hungarian choice inside.
     m_gt, m_tr, m_sim = [pg[~in_conflict]], [pt[~in_conflict]], [ps[~in_conflict]]
     for t in conflicts.tolist():
-        similarity = data.similarity[t]
-        gt_ids_t, tr_ids_t = data.gt_ids[t], data.tracker_ids[t]
+        similarity = similarities[t]
+        gt_ids_t, tr_ids_t = data.frame_gt_ids(t), data.frame_tracker_ids(t)
         score = alignment[gt_ids_t[:, np.newaxis], tr_ids_t[np.newaxis, :]] * similarity
         rows, cols = linear_sum_assignment(-score)
         ok = similarity[rows, cols] > 0

@@ -1,15 +1,22 @@
-"""Per-frame mask IoU, the IoU rule switch, and ignore-region filtering (one class of one sequence).
+"""Per-frame mask IoU, the IoU rule switch, and ignore-region filtering (each class of one sequence).
 
-The output of :func:`prepare_sequence` is what every metric reads: for each evaluated class, per
-frame, the contiguous ground-truth and predicted track ids and their mask-IoU matrix, after the
-unmatched predictions that lie mostly in the ignore region have been dropped. It reproduces what
-TrackEval's ``KittiMOTS.get_preprocessed_seq_data`` hands to its metrics, with every comparison
-written the same way (so that a pair at exactly 0.5 falls on the same side).
+The output of :func:`prepare_sequence` is what every metric reads: for each evaluated class, the
+ground-truth and predicted detections with contiguous track ids, and every pair with IoU > 0,
+after the unmatched predictions that lie mostly in the ignore region have been dropped. It
+reproduces what TrackEval's ``KittiMOTS.get_preprocessed_seq_data`` hands to its metrics, with
+every comparison written the same way (so that a pair at exactly 0.5 falls on the same side).
 
 IoU rules (`IOU_RULES`): ``"trackeval"`` matches at ``IoU >= 0.5`` (TrackEval, the official KITTI
 MOTS code), ``"mots_tools"`` at ``IoU > 0.5`` (mots_tools, used for the MOTS paper). The rule sets
 the 0.5 threshold of CLEAR-MOTS, of IDF1 and of the ignore filter; HOTA integrates over its own
 alpha grid (``IoU >= alpha``) under both rules, as HOTA is defined.
+
+Vectorised over the whole sequence, without pycocotools and without a loop over frames: the
+validated masks (:class:`segtrack.data.validation.SequenceMasks`) are sorted foreground pixel
+intervals on one axis (frame after frame), disjoint within each side, so every intersection of
+a prediction with a ground-truth mask (or the ignore region) is found with two binary searches
+per interval. IoU is ``intersection / union`` of integer pixel counts divided in float64, exactly
+what pycocotools (and so TrackEval) computes.
 """
 
 from __future__ import annotations
@@ -17,9 +24,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from pycocotools import mask as mask_utils
 
-from segtrack.data import IGNORE, MotsObject, MotsSequence
+from segtrack.data import IGNORE, MotsSequence
+from segtrack.data.validation import SequenceMasks
 
 IOU_RULES = ("trackeval", "mots_tools")
 # TrackEval writes its thresholds with a float epsilon; the same constant keeps ties identical.
@@ -45,63 +52,129 @@ def is_match_identity(similarity: np.ndarray, iou_rule: str) -> np.ndarray:
     return similarity > 0.5
 
 
-def _rle(obj: MotsObject) -> dict:
-    return {"size": [obj.height, obj.width], "counts": obj.rle.encode("ascii")}
+def _zeros(dtype: type = np.int64) -> np.ndarray:
+    return np.zeros(0, dtype=dtype)
 
 
 @dataclass
 class ClassSequence:
     """One class of one sequence, ready for the metrics (TrackEval's preprocessed ``data``).
 
-    Per frame ``t`` (``0 <= t < num_timesteps``): ``gt_ids[t]`` int64 ``[G_t]`` and
-    ``tracker_ids[t]`` int64 ``[P_t]`` are contiguous ids (``0..num_gt_ids-1``,
-    ``0..num_tracker_ids-1``, ordered like the original ids), in file order; ``similarity[t]`` is
-    float64 ``[G_t, P_t]`` mask IoU. The ``pair_*`` arrays list every pair with IoU > 0 over the
-    whole sequence, sorted by frame (then row, column): frame, contiguous gt id, tracker id, IoU,
-    and the row/column inside the frame's matrix.
+    Detections, sorted by frame and in file order within a frame: ``gt_frame`` / ``gt_id``
+    (``int64 [num_gt_dets]``, ids contiguous ``0..num_gt_ids-1``, ordered like the original ids)
+    and ``tracker_frame`` / ``tracker_id`` likewise. The ``pair_*`` arrays (``[M]``) list every
+    pair with IoU > 0 over the sequence, sorted by frame, then row, then column: frame,
+    contiguous gt id, tracker id, IoU (float64), and the row/column of the pair in the frame's
+    ``[G_t, P_t]`` similarity matrix (:meth:`frame_similarity`; rows and columns in file order).
     """
 
     name: str
     class_name: str
     num_timesteps: int
-    gt_ids: list[np.ndarray]
-    tracker_ids: list[np.ndarray]
-    similarity: list[np.ndarray]
+    gt_frame: np.ndarray = field(default_factory=_zeros)
+    gt_id: np.ndarray = field(default_factory=_zeros)
+    tracker_frame: np.ndarray = field(default_factory=_zeros)
+    tracker_id: np.ndarray = field(default_factory=_zeros)
     num_gt_ids: int = 0
     num_tracker_ids: int = 0
-    num_gt_dets: int = 0
-    num_tracker_dets: int = 0
-    pair_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    pair_gt: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    pair_tracker: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    pair_sim: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.float64))
-    pair_row: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    pair_col: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    pair_frame: np.ndarray = field(default_factory=_zeros)
+    pair_gt: np.ndarray = field(default_factory=_zeros)
+    pair_tracker: np.ndarray = field(default_factory=_zeros)
+    pair_sim: np.ndarray = field(default_factory=lambda: _zeros(np.float64))
+    pair_row: np.ndarray = field(default_factory=_zeros)
+    pair_col: np.ndarray = field(default_factory=_zeros)
+
+    @property
+    def num_gt_dets(self) -> int:
+        return int(self.gt_frame.size)
+
+    @property
+    def num_tracker_dets(self) -> int:
+        return int(self.tracker_frame.size)
 
     @property
     def gt_counts(self) -> np.ndarray:
         """``int64 [T]`` number of ground-truth objects per frame."""
-        return np.fromiter((len(x) for x in self.gt_ids), dtype=np.int64, count=self.num_timesteps)
+        return np.bincount(self.gt_frame, minlength=self.num_timesteps)[: self.num_timesteps]
 
     @property
     def tracker_counts(self) -> np.ndarray:
-        return np.fromiter((len(x) for x in self.tracker_ids), dtype=np.int64, count=self.num_timesteps)
+        return np.bincount(self.tracker_frame, minlength=self.num_timesteps)[: self.num_timesteps]
 
     def all_gt_ids(self) -> np.ndarray:
-        return np.concatenate(self.gt_ids) if self.gt_ids else np.zeros(0, dtype=np.int64)
+        return self.gt_id
 
     def all_tracker_ids(self) -> np.ndarray:
-        return np.concatenate(self.tracker_ids) if self.tracker_ids else np.zeros(0, dtype=np.int64)
+        return self.tracker_id
+
+    def frame_gt_ids(self, t: int) -> np.ndarray:
+        """``int64 [G_t]`` contiguous gt ids of frame ``t`` (rows of its similarity matrix)."""
+        lo, hi = np.searchsorted(self.gt_frame, (t, t + 1))
+        return self.gt_id[lo:hi]
+
+    def frame_tracker_ids(self, t: int) -> np.ndarray:
+        """``int64 [P_t]`` contiguous tracker ids of frame ``t`` (columns of its similarity matrix)."""
+        lo, hi = np.searchsorted(self.tracker_frame, (t, t + 1))
+        return self.tracker_id[lo:hi]
+
+    def frame_similarity(self, t: int) -> np.ndarray:
+        """``float64 [G_t, P_t]`` mask IoU of frame ``t`` (zeros where masks do not overlap)."""
+        g_lo, g_hi = np.searchsorted(self.gt_frame, (t, t + 1))
+        p_lo, p_hi = np.searchsorted(self.tracker_frame, (t, t + 1))
+        sim = np.zeros((int(g_hi - g_lo), int(p_hi - p_lo)))
+        lo, hi = np.searchsorted(self.pair_frame, (t, t + 1))
+        sim[self.pair_row[lo:hi], self.pair_col[lo:hi]] = self.pair_sim[lo:hi]
+        return sim
 
 
-def _relabel(ids_per_frame: list[np.ndarray]) -> tuple[list[np.ndarray], int]:
+def _relabel(ids: np.ndarray) -> tuple[np.ndarray, int]:
     """Map ids to ``0..K-1`` in increasing order of the original id (as TrackEval does)."""
-    sizes = [len(x) for x in ids_per_frame]
-    flat = np.concatenate(ids_per_frame) if ids_per_frame else np.zeros(0, dtype=np.int64)
-    if flat.size == 0:
-        return [np.zeros(0, dtype=np.int64) for _ in ids_per_frame], 0
-    unique, inverse = np.unique(flat, return_inverse=True)
-    return np.split(inverse.astype(np.int64), np.cumsum(sizes)[:-1]), int(unique.size)
+    if ids.size == 0:
+        return _zeros(), 0
+    unique, inverse = np.unique(ids, return_inverse=True)
+    return inverse.astype(np.int64).reshape(-1), int(unique.size)
+
+
+def _rank_in_frame(frames: np.ndarray) -> np.ndarray:
+    """Position of each element among those of its frame (``frames`` sorted)."""
+    return np.arange(frames.size) - np.searchsorted(frames, frames, side="left")
+
+
+def intersections(gt: SequenceMasks, results: SequenceMasks, tracker_sel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixels shared by each overlapping (ground-truth object, result object) pair of a frame.
+
+    ``tracker_sel`` (``bool [N_results]``) picks the result objects to intersect. Both sides must
+    be validated with one image size (disjoint masks within a frame on each side). Returns
+    ``(gt_index, result_index, pixels)``, ``int64 [M]`` each, sorted by ``(gt_index,
+    result_index)``, only pairs with ``pixels > 0``.
+    """
+    g_start, g_end, g_owner = gt.sorted_intervals()
+    p_start, p_end, p_owner = results.sorted_intervals()
+    if g_start.size == 0 or p_start.size == 0:
+        return _zeros(), _zeros(), _zeros()
+    keep = tracker_sel[p_owner]
+    p_start, p_end, p_owner = p_start[keep], p_end[keep], p_owner[keep]
+    # Ground-truth intervals are disjoint and sorted, so their ends are sorted too: the ones that
+    # meet [s, e) are those ending after s and starting before e.
+    first = np.searchsorted(g_end, p_start, side="right")
+    count = np.searchsorted(g_start, p_end, side="left") - first
+    has = np.flatnonzero(count > 0)
+    count = count[has]
+    total = int(count.sum())
+    if total == 0:
+        return _zeros(), _zeros(), _zeros()
+    p_idx = np.repeat(has, count)
+    # Index of the k-th ground-truth interval met by each prediction interval.
+    g_idx = np.repeat(first[has] - (np.cumsum(count) - count), count) + np.arange(total)
+    pixels = np.minimum(g_end[g_idx], p_end[p_idx]) - np.maximum(g_start[g_idx], p_start[p_idx])
+    key = g_owner[g_idx] * len(results) + p_owner[p_idx]
+    # Pieces of one pair mostly come in a row (neighbouring columns): merge those before the sort.
+    if key.size > 1:
+        new = np.flatnonzero(np.concatenate(([True], key[1:] != key[:-1])))
+        key, pixels = key[new], np.add.reduceat(pixels, new)
+    unique, inverse = np.unique(key, return_inverse=True)
+    summed = np.bincount(inverse.reshape(-1), weights=pixels.astype(np.float64), minlength=unique.size)
+    return unique // len(results), unique % len(results), np.rint(summed).astype(np.int64)
 
 
 def prepare_sequence(
@@ -110,11 +183,15 @@ def prepare_sequence(
     num_timesteps: int,
     classes: dict[str, int],
     iou_rule: str = "trackeval",
+    *,
+    gt_masks: SequenceMasks | None = None,
+    results_masks: SequenceMasks | None = None,
 ) -> dict[str, ClassSequence]:
-    """Match masks frame by frame and drop predictions in the ignore region, for each class.
+    """Match masks and drop predictions in the ignore region, for each class of ``classes``.
 
-    Inputs must already be checked (:mod:`segtrack.metrics.checks`): frames inside
-    ``0..num_timesteps-1``, disjoint masks and unique ids per frame, one image size.
+    Inputs must already be checked (:func:`segtrack.data.validation.validate_sequence`, whose
+    returned masks may be passed as ``gt_masks`` / ``results_masks`` to skip decoding again):
+    frames inside ``0..num_timesteps-1``, disjoint masks and unique ids per frame, one image size.
 
     Ignore filter: a prediction is dropped when it matches no ground-truth mask of its class (IoU
     at the rule's threshold) and more than half of its area lies in the frame's ignore region.
@@ -124,94 +201,59 @@ def prepare_sequence(
     most half in the ignore region, whichever way the Hungarian matching breaks ties.
     """
     check_iou_rule(iou_rule)
-    class_ids = {cid: name for name, cid in classes.items()}
-    out_gt_ids: dict[str, list[np.ndarray]] = {n: [] for n in classes}
-    out_tr_ids: dict[str, list[np.ndarray]] = {n: [] for n in classes}
-    out_sim: dict[str, list[np.ndarray]] = {n: [] for n in classes}
-    empty_ids = np.zeros(0, dtype=np.int64)
+    gm = SequenceMasks.from_sequence(gt) if gt_masks is None else gt_masks
+    rm = SequenceMasks.from_sequence(results) if results_masks is None else results_masks
+    class_ids = np.array(sorted(set(classes.values())), dtype=np.int64)
+    tracker_eval = np.isin(rm.class_id, class_ids)
 
-    for t in range(num_timesteps):
-        gt_objs = [o for o in gt.frames.get(t, ()) if o.class_id in class_ids]
-        ignore_objs = [o for o in gt.frames.get(t, ()) if o.class_id == IGNORE]
-        tr_objs = [o for o in results.frames.get(t, ()) if o.class_id in class_ids]
-        gt_cls = np.fromiter((o.class_id for o in gt_objs), dtype=np.int64, count=len(gt_objs))
-        tr_cls = np.fromiter((o.class_id for o in tr_objs), dtype=np.int64, count=len(tr_objs))
-        gt_id = np.fromiter((o.obj_id for o in gt_objs), dtype=np.int64, count=len(gt_objs))
-        tr_id = np.fromiter((o.obj_id for o in tr_objs), dtype=np.int64, count=len(tr_objs))
-        tr_rles = [_rle(o) for o in tr_objs]
-        if gt_objs and tr_objs:
-            # One pycocotools call for all classes; the bounding-box pre-test makes the
-            # cross-class pairs nearly free.
-            iou = np.asarray(mask_utils.iou([_rle(o) for o in gt_objs], tr_rles, [0] * len(tr_objs)))
-            iou = iou.reshape(len(gt_objs), len(tr_objs))
-        else:
-            iou = np.zeros((len(gt_objs), len(tr_objs)))
-        if ignore_objs and tr_objs:
-            ignore_rle = (
-                _rle(ignore_objs[0])
-                if len(ignore_objs) == 1
-                else mask_utils.merge([_rle(o) for o in ignore_objs], intersect=False)
-            )
-            # iscrowd=1 makes pycocotools divide the intersection by the prediction's area (IoA).
-            ioa = np.asarray(mask_utils.iou(tr_rles, [ignore_rle], [1])).reshape(len(tr_objs))
-            in_ignore = ioa > 0.5 + EPS
-        else:
-            in_ignore = np.zeros(len(tr_objs), dtype=bool)
-
-        for cid, name in class_ids.items():
-            g_sel = gt_cls == cid
-            p_sel = tr_cls == cid
-            sim = iou[g_sel][:, p_sel]
-            matched = is_match(sim, iou_rule).any(axis=0)
-            keep = ~(in_ignore[p_sel] & ~matched)
-            if not keep.all():
-                sim = sim[:, keep]
-            out_gt_ids[name].append(gt_id[g_sel] if g_sel.any() else empty_ids)
-            out_tr_ids[name].append(tr_id[p_sel][keep] if p_sel.any() else empty_ids)
-            out_sim[name].append(sim)
+    g_idx, p_idx, inter = intersections(gm, rm, tracker_eval)
+    g_area, p_area = gm.areas(), rm.areas()
+    g_cls, p_cls = gm.class_id[g_idx], rm.class_id[p_idx]
+    same = g_cls == p_cls
+    sg, sp, si = g_idx[same], p_idx[same], inter[same]
+    iou = si / (g_area[sg] + p_area[sp] - si)
+    # Share of each prediction inside the ignore region (intersections of positive area only,
+    # so the division never meets an empty mask); pycocotools' iscrowd IoU computes the same.
+    ign = g_cls == IGNORE
+    in_ignore_pixels = np.bincount(p_idx[ign], weights=inter[ign].astype(np.float64), minlength=len(rm))
+    ioa = np.divide(in_ignore_pixels, p_area, out=np.zeros(len(rm)), where=in_ignore_pixels > 0)
+    matched = np.zeros(len(rm), dtype=bool)
+    matched[sp[is_match(iou, iou_rule)]] = True
+    kept = tracker_eval & ~((ioa > 0.5 + EPS) & ~matched)
 
     prepared: dict[str, ClassSequence] = {}
-    for name in classes:
-        gt_ids, num_gt_ids = _relabel(out_gt_ids[name])
-        tr_ids, num_tr_ids = _relabel(out_tr_ids[name])
+    for name, cid in classes.items():
+        g_sel = np.flatnonzero(gm.class_id == cid)
+        p_sel = np.flatnonzero(kept & (rm.class_id == cid))
+        gt_id, num_gt_ids = _relabel(gm.obj_id[g_sel])
+        tr_id, num_tr_ids = _relabel(rm.obj_id[p_sel])
         data = ClassSequence(
             name=gt.name,
             class_name=name,
             num_timesteps=num_timesteps,
-            gt_ids=gt_ids,
-            tracker_ids=tr_ids,
-            similarity=out_sim[name],
+            gt_frame=gm.frame[g_sel],
+            gt_id=gt_id,
+            tracker_frame=rm.frame[p_sel],
+            tracker_id=tr_id,
             num_gt_ids=num_gt_ids,
             num_tracker_ids=num_tr_ids,
-            num_gt_dets=sum(len(x) for x in gt_ids),
-            num_tracker_dets=sum(len(x) for x in tr_ids),
         )
-        _fill_pairs(data)
+        # Object index -> position among this class's detections (-1: not one of them).
+        g_pos = np.full(len(gm), -1, dtype=np.int64)
+        g_pos[g_sel] = np.arange(g_sel.size)
+        p_pos = np.full(len(rm), -1, dtype=np.int64)
+        p_pos[p_sel] = np.arange(p_sel.size)
+        pair = np.flatnonzero((g_pos[sg] >= 0) & (p_pos[sp] >= 0))
+        gi, pi = g_pos[sg[pair]], p_pos[sp[pair]]
+        # Pairs come sorted by (gt object, result object), i.e. by frame, row, column.
+        data.pair_frame = data.gt_frame[gi]
+        data.pair_gt = gt_id[gi]
+        data.pair_tracker = tr_id[pi]
+        data.pair_sim = iou[pair]
+        data.pair_row = _rank_in_frame(data.gt_frame)[gi]
+        data.pair_col = _rank_in_frame(data.tracker_frame)[pi]
         prepared[name] = data
     return prepared
-
-
-def _fill_pairs(data: ClassSequence) -> None:
-    frames, gts, trs, sims, rows, cols = [], [], [], [], [], []
-    for t, sim in enumerate(data.similarity):
-        if sim.size == 0:
-            continue
-        r, c = np.nonzero(sim > 0)
-        if r.size == 0:
-            continue
-        frames.append(np.full(r.size, t, dtype=np.int64))
-        gts.append(data.gt_ids[t][r])
-        trs.append(data.tracker_ids[t][c])
-        sims.append(sim[r, c])
-        rows.append(r)
-        cols.append(c)
-    if frames:
-        data.pair_frame = np.concatenate(frames)
-        data.pair_gt = np.concatenate(gts)
-        data.pair_tracker = np.concatenate(trs)
-        data.pair_sim = np.concatenate(sims)
-        data.pair_row = np.concatenate(rows).astype(np.int64)
-        data.pair_col = np.concatenate(cols).astype(np.int64)
 
 
 def conflict_frames(frame: np.ndarray, row: np.ndarray, col: np.ndarray) -> np.ndarray:
