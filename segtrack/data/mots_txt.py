@@ -194,7 +194,7 @@ def read_mots_txt(
     if validate:
         from segtrack.data.validation import validate_sequence
 
-        validate_sequence(seq, line_numbers=line_numbers, frame_range=frame_range)
+        validate_sequence(seq, line_numbers=line_numbers, frame_range=frame_range, frame_base=frame_base)
     return seq
 
 
