@@ -1,0 +1,149 @@
+"""Per-frame forward time of the nine Table-3 configurations, as ratios to configuration 1 (Track R-CNN).
+
+All configurations are measured in one run, on the same input, interleaved rep by rep (so a
+change of machine load hits every configuration alike), in eval mode with a fixed workload:
+exactly `--rois` proposals and `--detections` detections per frame (`SegTrackNet.fix_workload`),
+because with untrained weights the scores would otherwise decide how much work the heads do.
+Also measured: the cost of PONO alone (backbone up to conv4 of cfg2 vs cfg3, which differ only
+in PONO).
+
+    python bench/model_speed.py                 # table (a few minutes on 2 CPU cores)
+    python bench/model_speed.py --json          # {"input": [T, H, W], "rois": N, "configs": ..., "ratio_to_cfg1": ...}
+    python bench/model_speed.py --device cuda --height 375 --width 1242 --window 8 --rois 300
+
+The paper reports FPS on a GPU at KITTI resolution; ratios measured on a CPU at a small input
+weight the RoI heads (conv5 per RoI) differently, so read them as "this machine, this size".
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Callable
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from segtrack.models import TABLE3_CONFIGS, build_model  # noqa: E402
+
+
+def _timer(device: torch.device) -> Callable[[], float]:
+    def now() -> float:
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+        return time.perf_counter()
+
+    return now
+
+
+def measure(args: argparse.Namespace) -> dict:
+    device = torch.device(args.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise SystemExit("model_speed: --device cuda but CUDA is not available")
+    torch.manual_seed(0)
+    names = [n for n in TABLE3_CONFIGS if n in args.configs]
+    if "cfg1" not in names:
+        raise SystemExit("model_speed: cfg1 (the baseline of every ratio) must be among --configs")
+    models = {}
+    for name in names:
+        model = build_model(TABLE3_CONFIGS[name]).to(device).eval()
+        model.fix_workload(args.rois, args.detections)
+        models[name] = model
+    images = torch.rand(args.window, 3, args.height, args.width, device=device)
+    now = _timer(device)
+    times: dict[str, list[float]] = {n: [] for n in names}
+    with torch.inference_mode():
+        for name in names:  # warm-up: allocator, kernels, lazy init
+            for _ in range(args.warmup):
+                models[name](images)
+        for _ in range(args.reps):
+            for name in names:
+                start = now()
+                _, dets = models[name](images)
+                times[name].append(now() - start)
+                got = [d["boxes"].shape[0] for d in dets]
+                if any(g != args.detections for g in got):
+                    raise SystemExit(f"model_speed: {name} produced {got} detections, expected {args.detections}")
+
+        pono: dict[str, float] = {}
+        if "cfg2" in models and "cfg3" in models:
+            normalised = models["cfg2"].transform(images)[0].tensors
+            back = {"plain": models["cfg2"].backbone, "pono": models["cfg3"].backbone}
+            samples: dict[str, list[float]] = {k: [] for k in back}
+            for key, module in back.items():
+                module(normalised)
+            for _ in range(max(args.reps, 3)):
+                for key, module in back.items():
+                    start = now()
+                    module(normalised)
+                    samples[key].append(now() - start)
+            plain = min(samples["plain"]) * 1000 / args.window
+            with_pono = min(samples["pono"]) * 1000 / args.window
+            pono = {
+                "backbone_ms_per_frame_plain": round(plain, 3),
+                "backbone_ms_per_frame_pono": round(with_pono, 3),
+                "overhead_ratio": round(with_pono / plain, 4),
+            }
+
+    # the minimum over reps: on a shared machine, load only ever adds time
+    ms = {n: min(times[n]) * 1000 / args.window for n in names}
+    result = {
+        "input": [args.window, args.height, args.width],
+        "rois": args.rois,
+        "detections": args.detections,
+        "device": str(device),
+        "reps": args.reps,
+        "configs": {n: {"ms_per_frame": round(ms[n], 3)} for n in names},
+        "ratio_to_cfg1": {n: round(ms["cfg1"] / ms[n], 4) for n in names if n != "cfg1"},
+    }
+    if pono:
+        result["pono"] = pono
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--window", type=int, default=4, help="frames per forward (T)")
+    parser.add_argument("--height", type=int, default=192)
+    parser.add_argument("--width", type=int, default=640)
+    parser.add_argument("--rois", type=int, default=32, help="proposals per frame (fixed)")
+    parser.add_argument("--detections", type=int, default=16, help="detections per frame (fixed)")
+    parser.add_argument("--reps", type=int, default=2, help="timed forwards per configuration")
+    parser.add_argument("--warmup", type=int, default=1)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--configs", nargs="+", default=list(TABLE3_CONFIGS), help="subset of cfg1..cfg9")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON only")
+    args = parser.parse_args(argv)
+    for name in ("window", "height", "width", "rois", "detections", "reps"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name} must be >= 1")
+    if args.detections > 2 * args.rois:
+        parser.error("--detections cannot exceed 2 x --rois (two classes per RoI)")
+    unknown = sorted(set(args.configs) - set(TABLE3_CONFIGS))
+    if unknown:
+        parser.error(f"unknown configurations {unknown}; choose from {list(TABLE3_CONFIGS)}")
+    result = measure(args)
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    t, h, w = result["input"]
+    print(f"input {t}x{h}x{w}, {result['rois']} RoIs and {result['detections']} detections per frame, {result['device']}")
+    print(f"{'cfg':<6}{'ms/frame':>12}{'cfg1 / cfg':>12}")
+    for name, entry in result["configs"].items():
+        ratio = 1.0 if name == "cfg1" else result["ratio_to_cfg1"][name]
+        print(f"{name:<6}{entry['ms_per_frame']:>12.1f}{ratio:>12.2f}")
+    if "pono" in result:
+        p = result["pono"]
+        print(
+            f"PONO alone (ResNet-50 to conv4): {p['backbone_ms_per_frame_plain']:.1f} -> "
+            f"{p['backbone_ms_per_frame_pono']:.1f} ms/frame (x{p['overhead_ratio']:.3f})"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,293 @@
+"""RoI heads: class + class-agnostic box, 28x28 mask, association vector; ignore-aware RoI sampling.
+
+Built on torchvision's `RoIHeads` (matcher, balanced sampler, box coder, `fastrcnn_loss`,
+`maskrcnn_loss`, `postprocess_detections`) with our own forward, because Track R-CNN adds the
+association head and shares conv5 between the box and mask branches in the C4 layout:
+
+- C4 (Track R-CNN): RoIAlign 14x14 on C4 -> conv5 (`Res5Head`, -> 7x7) -> average pool -> class +
+  box; the same 7x7 conv5 map -> two 2x2 stride-2 deconvs -> 28x28 mask features.
+- FPN: RoIAlign 7x7 -> two FC layers (torchvision `TwoMLPHead`) -> class + box; RoIAlign 14x14 ->
+  four 3x3 convs (torchvision `MaskRCNNHeads`) -> one deconv -> 28x28 mask features.
+
+Box regression is class-agnostic (Track R-CNN): one 4-vector per RoI, repeated per class so
+torchvision's loss and post-processing apply unchanged (every class decodes the same box).
+
+In training, sampled RoIs labelled background whose box lies mostly (> `ignore_overlap`) inside
+the frame's ignore mask become "don't care" (never sampled). Association vectors are computed for
+the foreground sampled RoIs of every frame; their triplet loss runs over the whole window.
+At inference the mask and association branches run on the final detections (after NMS).
+"""
+
+from typing import Dict, List, Optional, Tuple
+
+import torch
+from torch import Tensor, nn
+from torchvision.models.detection.faster_rcnn import TwoMLPHead
+from torchvision.models.detection.mask_rcnn import MaskRCNNHeads
+from torchvision.models.detection.roi_heads import RoIHeads, fastrcnn_loss, maskrcnn_inference, maskrcnn_loss
+
+from segtrack.models.association import AssociationHead, batch_hard_triplet_loss, mask_weighted_pool
+from segtrack.models.backbone import Res5Head
+from segtrack.models.rpn import ignore_fraction
+
+
+class C4BoxHead(nn.Module):
+    """x [R, C4, 14, 14] -> (pooled [R, C5], conv5 map [R, C5, 7, 7]); the map feeds the mask head."""
+
+    def __init__(self, res5: Res5Head) -> None:
+        super().__init__()
+        self.res5 = res5
+        self.out_features: int = res5.out_channels
+
+    def forward(self, x: Tensor) -> Tuple[Tensor, Tensor]:
+        spatial = self.res5(x)
+        return spatial.mean(dim=(2, 3)), spatial
+
+
+class FPNBoxHead(nn.Module):
+    """x [R, C, 7, 7] -> (representation [R, 1024], empty map); the FPN mask branch pools its own."""
+
+    def __init__(self, in_channels: int, resolution: int = 7, representation: int = 1024) -> None:
+        super().__init__()
+        self.mlp = TwoMLPHead(in_channels * resolution * resolution, representation)
+        self.out_features: int = representation
+
+    def forward(self, x: Tensor) -> Tuple[Tensor, Tensor]:
+        return self.mlp(x), x.new_zeros((0,))
+
+
+class C4MaskHead(nn.Module):
+    """conv5 map [R, C5, 7, 7] -> mask features [R, channels, 28, 28] (two 2x2 stride-2 deconvs + ReLU)."""
+
+    def __init__(self, in_channels: int, channels: int = 256) -> None:
+        super().__init__()
+        self.up1 = nn.ConvTranspose2d(in_channels, channels, 2, stride=2)
+        self.up2 = nn.ConvTranspose2d(channels, channels, 2, stride=2)
+        self.relu = nn.ReLU(inplace=True)
+        for m in (self.up1, self.up2):
+            nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+            nn.init.zeros_(m.bias)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.relu(self.up2(self.relu(self.up1(x))))
+
+
+class FPNMaskHead(nn.Module):
+    """RoIAlign 14x14 [R, C, 14, 14] -> four 3x3 convs -> deconv -> mask features [R, channels, 28, 28]."""
+
+    def __init__(self, in_channels: int, channels: int = 256) -> None:
+        super().__init__()
+        self.convs = MaskRCNNHeads(in_channels, [channels] * 4, 1)
+        self.up = nn.ConvTranspose2d(channels, channels, 2, stride=2)
+        self.relu = nn.ReLU(inplace=True)
+        nn.init.kaiming_normal_(self.up.weight, mode="fan_out", nonlinearity="relu")
+        nn.init.zeros_(self.up.bias)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.relu(self.up(self.convs(x)))
+
+
+class ClassAgnosticBoxPredictor(nn.Module):
+    """x [R, D] -> (class logits [R, num_classes], box deltas [R, 4 * num_classes], the same 4 per class)."""
+
+    def __init__(self, in_features: int, num_classes: int) -> None:
+        super().__init__()
+        self.num_classes = num_classes
+        self.cls_score = nn.Linear(in_features, num_classes)
+        self.bbox_pred = nn.Linear(in_features, 4)
+        nn.init.normal_(self.cls_score.weight, std=0.01)
+        nn.init.normal_(self.bbox_pred.weight, std=0.001)
+        nn.init.zeros_(self.cls_score.bias)
+        nn.init.zeros_(self.bbox_pred.bias)
+
+    def forward(self, x: Tensor) -> Tuple[Tensor, Tensor]:
+        return self.cls_score(x), self.bbox_pred(x).repeat(1, self.num_classes)
+
+
+class TrackRoIHeads(RoIHeads):
+    """Box/class, mask and association heads.
+
+    forward(features: Dict[str, Tensor[T, C, h, w]], proposals: List[Float[P_t, 4]],
+    image_shapes: List[(h, w)], targets) -> (detections, losses).
+    Training: detections [], losses {loss_classifier, loss_box_reg, loss_mask, loss_association}.
+    Eval: per frame {boxes [N,4], labels [N], scores [N], masks [N,1,28,28] probabilities in box
+    coordinates (pasted to the image by the transform), embeddings [N, embedding_dim]}, losses {}.
+    """
+
+    def __init__(
+        self,
+        box_roi_pool: nn.Module,
+        box_head: nn.Module,
+        box_predictor: nn.Module,
+        mask_roi_pool: Optional[nn.Module],
+        mask_head: nn.Module,
+        mask_predictor: nn.Module,
+        association_head: AssociationHead,
+        association_source: str = "roi",
+        fg_iou_thresh: float = 0.5,
+        bg_iou_thresh: float = 0.5,
+        batch_size_per_image: int = 64,
+        positive_fraction: float = 0.25,
+        score_thresh: float = 0.05,
+        nms_thresh: float = 0.5,
+        detections_per_img: int = 100,
+        ignore_overlap: float = 0.5,
+        triplet_margin: float = 0.2,
+    ) -> None:
+        super().__init__(
+            box_roi_pool,
+            box_head,
+            box_predictor,
+            fg_iou_thresh,
+            bg_iou_thresh,
+            batch_size_per_image,
+            positive_fraction,
+            None,
+            score_thresh,
+            nms_thresh,
+            detections_per_img,
+            mask_roi_pool=mask_roi_pool,
+            mask_head=mask_head,
+            mask_predictor=mask_predictor,
+        )
+        if association_source not in ("roi", "mask"):
+            raise ValueError(f"association_source {association_source!r}: expected roi or mask")
+        self.association_head = association_head
+        self.mask_source = association_source == "mask"
+        self.ignore_overlap = ignore_overlap
+        self.triplet_margin = triplet_margin
+
+    def sample_rois(
+        self, proposals: List[Tensor], targets: List[Dict[str, Tensor]]
+    ) -> Tuple[List[Tensor], List[Tensor], List[Tensor], List[Tensor]]:
+        """torchvision's `select_training_samples` plus ignore regions.
+
+        Returns per frame: sampled RoIs [S,4], matched gt index [S], labels [S] (0 background),
+        box regression targets [S,4].
+        """
+        dtype = proposals[0].dtype
+        device = proposals[0].device
+        gt_boxes = [t["boxes"].to(dtype) for t in targets]
+        gt_labels = [t["labels"] for t in targets]
+        proposals = self.add_gt_proposals(proposals, gt_boxes)
+        matched_idxs, labels = self.assign_targets_to_proposals(proposals, gt_boxes, gt_labels)
+        for i, t in enumerate(targets):
+            if "ignore_mask" in t:
+                frac = ignore_fraction(proposals[i], t["ignore_mask"])
+                labels[i][(labels[i] == 0) & (frac > self.ignore_overlap)] = -1
+        sampled = self.subsample(labels)
+        matched_gt_boxes: List[Tensor] = []
+        for i in range(len(proposals)):
+            keep = sampled[i]
+            proposals[i] = proposals[i][keep]
+            labels[i] = labels[i][keep]
+            matched_idxs[i] = matched_idxs[i][keep]
+            boxes_i = gt_boxes[i]
+            if boxes_i.numel() == 0:
+                boxes_i = torch.zeros((1, 4), dtype=dtype, device=device)
+            matched_gt_boxes.append(boxes_i[matched_idxs[i]])
+        regression_targets = self.box_coder.encode(matched_gt_boxes, proposals)
+        return proposals, matched_idxs, labels, regression_targets
+
+    def _mask_features(
+        self, features: Dict[str, Tensor], boxes: List[Tensor], image_shapes: List[Tuple[int, int]], box_map: Tensor
+    ) -> Tensor:
+        """Mask features [R, C, 28, 28]: from the conv5 map (C4) or a 14x14 RoIAlign (FPN)."""
+        if self.mask_roi_pool is not None:
+            x = self.mask_roi_pool(features, boxes, image_shapes)
+        else:
+            x = box_map
+        if self.mask_head is not None:
+            return self.mask_head(x)
+        raise RuntimeError("TrackRoIHeads needs a mask head")
+
+    def _mask_logits(self, mask_features: Tensor) -> Tensor:
+        if self.mask_predictor is not None:
+            return self.mask_predictor(mask_features)
+        raise RuntimeError("TrackRoIHeads needs a mask predictor")
+
+    def _embed(self, box_repr: Tensor, mask_features: Tensor, mask_prob: Tensor) -> Tensor:
+        """Association vectors [R, D] from box features (roi) or mask-weighted mask features (mask).
+
+        mask_prob [R, 1, 28, 28] is detached: the association loss must not reshape the masks.
+        """
+        if self.mask_source:
+            return self.association_head(mask_weighted_pool(mask_features, mask_prob.detach()))
+        return self.association_head(box_repr)
+
+    def forward(
+        self,
+        features: Dict[str, Tensor],
+        proposals: List[Tensor],
+        image_shapes: List[Tuple[int, int]],
+        targets: Optional[List[Dict[str, Tensor]]] = None,
+    ) -> Tuple[List[Dict[str, Tensor]], Dict[str, Tensor]]:
+        result: List[Dict[str, Tensor]] = []
+        losses: Dict[str, Tensor] = {}
+        if self.training:
+            if targets is None:
+                raise ValueError("TrackRoIHeads: targets are required in training mode")
+            proposals, matched_idxs, labels, regression_targets = self.sample_rois(proposals, targets)
+            box_repr, box_map = self.box_head(self.box_roi_pool(features, proposals, image_shapes))
+            class_logits, box_regression = self.box_predictor(box_repr)
+            loss_classifier, loss_box_reg = fastrcnn_loss(class_logits, box_regression, labels, regression_targets)
+
+            # foreground RoIs: masks and association vectors
+            pos_proposals: List[Tensor] = []
+            pos_matched: List[Tensor] = []
+            flat_pos: List[Tensor] = []
+            pos_labels: List[Tensor] = []
+            pos_ids: List[Tensor] = []
+            offset = 0
+            for i in range(len(proposals)):
+                pos = torch.where(labels[i] > 0)[0]
+                pos_proposals.append(proposals[i][pos])
+                pos_matched.append(matched_idxs[i][pos])
+                flat_pos.append(pos + offset)
+                pos_labels.append(labels[i][pos])
+                pos_ids.append(targets[i]["track_ids"][matched_idxs[i][pos]])
+                offset += proposals[i].shape[0]
+            flat = torch.cat(flat_pos)
+            pos_map = box_map[flat] if self.mask_roi_pool is None else box_map
+            mask_features = self._mask_features(features, pos_proposals, image_shapes, pos_map)
+            mask_logits = self._mask_logits(mask_features)
+            gt_masks = [t["masks"] for t in targets]
+            gt_labels = [t["labels"] for t in targets]
+            loss_mask = maskrcnn_loss(mask_logits, pos_proposals, gt_masks, gt_labels, pos_matched)
+
+            all_labels = torch.cat(pos_labels)
+            index = torch.arange(all_labels.shape[0], device=all_labels.device)
+            mask_prob = mask_logits[index, all_labels][:, None].sigmoid()
+            embeddings = self._embed(box_repr[flat], mask_features, mask_prob)
+            loss_association = batch_hard_triplet_loss(
+                embeddings, torch.cat(pos_ids), all_labels, self.triplet_margin
+            )
+            losses = {
+                "loss_classifier": loss_classifier,
+                "loss_box_reg": loss_box_reg,
+                "loss_mask": loss_mask,
+                "loss_association": loss_association,
+            }
+            return result, losses
+
+        box_repr, _ = self.box_head(self.box_roi_pool(features, proposals, image_shapes))
+        class_logits, box_regression = self.box_predictor(box_repr)
+        boxes, scores, labels = self.postprocess_detections(class_logits, box_regression, proposals, image_shapes)
+        # mask and association branches on the final boxes (as Mask R-CNN / Track R-CNN at test time)
+        det_repr, det_map = self.box_head(self.box_roi_pool(features, boxes, image_shapes))
+        mask_features = self._mask_features(features, boxes, image_shapes, det_map)
+        mask_probs = maskrcnn_inference(self._mask_logits(mask_features), labels)
+        embeddings = self._embed(det_repr, mask_features, torch.cat(mask_probs))
+        counts = [b.shape[0] for b in boxes]
+        per_image = embeddings.split(counts, dim=0)
+        for i in range(len(boxes)):
+            result.append(
+                {
+                    "boxes": boxes[i],
+                    "labels": labels[i],
+                    "scores": scores[i],
+                    "masks": mask_probs[i],
+                    "embeddings": per_image[i],
+                }
+            )
+        return result, losses
