@@ -1,0 +1,80 @@
+"""``segtrack export``: write a trained checkpoint as one TorchScript file for deployment.
+
+    segtrack export --checkpoint CKPT --out model.pt [--height H --width W] [--half] [--window T]
+                    [--device cpu|cuda] [--tracker YAML] [--no-verify] [--overwrite]
+
+The file takes windows ``[T, 3, H, W]`` of uint8/float RGB frames plus the temporal state and
+returns per-frame detections and the new state (see :mod:`segtrack.deploy.deployed_module`);
+``meta.json`` inside records classes, normalisation, window, input size, tracker defaults and the
+configs. ``python -m segtrack.deploy.run_exported --model model.pt ...`` tracks a video with it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from segtrack.cli import CommandError
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--checkpoint", required=True, metavar="CKPT", help="segtrack checkpoint (.ckpt) written by training")
+    parser.add_argument("--out", required=True, metavar="MODEL_PT", help="TorchScript file to write (e.g. model.pt)")
+    parser.add_argument("--height", type=_positive_int, default=None, metavar="H", help="fix the input height (with --width)")
+    parser.add_argument("--width", type=_positive_int, default=None, metavar="W", help="fix the input width (with --height)")
+    parser.add_argument("--half", action="store_true", help="float16 weights (runs on CUDA; on CPU the file builds and loads)")
+    parser.add_argument("--window", type=_positive_int, default=8, metavar="T", help="window length = longest window accepted (default 8)")
+    parser.add_argument("--device", default="cpu", help="device to script and verify on: cpu, cuda or cuda:N (default cpu)")
+    parser.add_argument("--tracker", metavar="YAML", default=None, help="tracker defaults to store (default: the checkpoint's)")
+    parser.add_argument("--no-verify", action="store_true", help="skip running the exported file against the eager network")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+
+
+def run(args: argparse.Namespace) -> int:
+    from segtrack.deploy.export import ExportError, export_checkpoint
+
+    if (args.height is None) != (args.width is None):
+        raise CommandError("--height and --width must be given together (or neither, for any input size)")
+    device = str(args.device)
+    if not (device == "cpu" or device == "cuda" or (device.startswith("cuda:") and device[5:].isdigit())):
+        raise CommandError(f"--device: expected cpu, cuda or cuda:N, got {device!r}")
+    try:
+        report = export_checkpoint(
+            args.checkpoint,
+            args.out,
+            window=args.window,
+            height=args.height,
+            width=args.width,
+            half=args.half,
+            device=device,
+            tracker_config=args.tracker,
+            verify=not args.no_verify,
+            overwrite=args.overwrite,
+        )
+    except ExportError as err:
+        raise CommandError(f"export check failed, nothing written: {err}") from err
+    meta = report["metadata"]
+    size = "any size" if meta["input_size"] is None else "{}x{}".format(*meta["input_size"])
+    check = report["verify"]
+    if check is None:
+        note = "not verified"
+    elif check["ran"]:
+        note = f"verified: {check['detections']} detections, max |scripted - eager| = {check['max_abs_diff']:.2g}"
+    else:
+        note = check["reason"]
+    print(
+        f"wrote {report['path']} ({report['bytes'] / 1e6:.1f} MB): window {meta['window']} (keep {meta['keep']}), "
+        f"input {size}, {meta['dtype']}; {note}",
+        file=sys.stdout,
+    )
+    return 0

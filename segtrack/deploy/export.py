@@ -1,0 +1,228 @@
+"""Export a trained network as one TorchScript file with its metadata (``segtrack export``).
+
+    from segtrack.deploy import export_checkpoint
+    report = export_checkpoint("last.ckpt", "model.pt", window=8, height=375, width=1242)
+
+The file holds ``torch.jit.script(DeployedSegTrack(net))`` (see
+:mod:`segtrack.deploy.deployed_module` for the signature) and ``meta.json`` (see
+:mod:`segtrack.deploy.metadata`). It is written atomically: a failed export leaves nothing.
+
+Before the file is written, the saved bytes are loaded back and one short window (seeded random
+frames at the export size) is run through both the loaded module and the eager network; a
+mismatch raises :class:`ExportError` (``verify=False`` skips this).
+"""
+
+from __future__ import annotations
+
+import copy
+import io
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+import torchvision
+
+import segtrack
+from segtrack.data.mots_txt import CLASS_NAMES
+from segtrack.deploy.deployed_module import DeployedSegTrack
+from segtrack.deploy.load import quiet_jit_deprecation
+from segtrack.deploy.metadata import FORMAT, FORMAT_VERSION, META_FILE, SIGNATURE, metadata_json
+from segtrack.inference.runner import DEFAULT_WINDOW, _resolve_tracker_config, default_keep, inference_size
+from segtrack.models.transform import IMAGENET_MEAN, IMAGENET_STD
+from segtrack.utils.atomic import atomic_write_bytes
+
+# The verification window: few small frames keep the check to seconds even for cfg9 on a CPU.
+VERIFY_FRAMES = 2
+VERIFY_SIZE = (96, 320)  # used (through the config's resize rule) when the export fixes no size
+VERIFY_TOLERANCE = {"float32": 1e-3, "float16": 5e-2}
+
+
+class ExportError(RuntimeError):
+    """The scripted module does not reproduce the eager network (or cannot run)."""
+
+
+def export_checkpoint(
+    checkpoint: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    window: int = DEFAULT_WINDOW,
+    height: int | None = None,
+    width: int | None = None,
+    half: bool = False,
+    device: str = "cpu",
+    tracker_config: Any = None,
+    verify: bool = True,
+    overwrite: bool = False,
+) -> dict[str, Any]:
+    """Export the network of a segtrack checkpoint (read by ``load_network``) to ``out``.
+
+    ``tracker_config``: a ``TrackerConfig``, its dict or a YAML path; ``None`` stores the
+    checkpoint's tracker config, else ``TrackerConfig()`` (the defaults ``segtrack track`` uses).
+    See :func:`export_network` for the other arguments and the returned report.
+    """
+    from segtrack.training.checkpoint import load_network
+
+    net, cfg, ckpt_meta = load_network(checkpoint, map_location="cpu")
+    training = {
+        "checkpoint": str(checkpoint),
+        "epoch": ckpt_meta["epoch"],
+        "global_step": ckpt_meta["global_step"],
+        "hyper_parameters": ckpt_meta["hyper_parameters"],
+    }
+    tracker = _resolve_tracker_config(tracker_config, ckpt_meta.get("tracker_config"))
+    return export_network(
+        net, cfg, out, window=window, height=height, width=width, half=half, device=device,
+        tracker_config=tracker, training=training, verify=verify, overwrite=overwrite,
+    )
+
+
+def export_network(
+    net: torch.nn.Module,
+    cfg: Any,
+    out: str | os.PathLike,
+    *,
+    window: int = DEFAULT_WINDOW,
+    height: int | None = None,
+    width: int | None = None,
+    half: bool = False,
+    device: str = "cpu",
+    tracker_config: Any = None,
+    training: dict[str, Any] | None = None,
+    verify: bool = True,
+    overwrite: bool = False,
+) -> dict[str, Any]:
+    """Script ``net`` (a ``SegTrackNet`` built from the ``ModelConfig`` ``cfg``) and write ``out``.
+
+    Args:
+        window: the window length the runner uses and the longest window the module accepts.
+        height / width: fix the input size (frames of any other size are refused), or leave both
+            ``None`` for any size.
+        half: store float16 weights (for CUDA; on CPU the file builds and loads).
+        device: where the network is scripted and verified (``cpu`` or ``cuda[:i]``); the file
+            loads anywhere with ``map_location``.
+        tracker_config: stored as the tracker defaults (``TrackerConfig``, dict, YAML path, or
+            ``None`` for ``TrackerConfig()``).
+        training: provenance stored under ``"training"`` (checkpoint path, epoch, ...).
+        verify: run the check described in the module docstring.
+        overwrite: replace an existing ``out`` (refused otherwise: ``FileExistsError``).
+
+    Returns ``{"path", "bytes", "metadata", "verify"}`` where ``verify`` is ``None`` (not asked),
+    ``{"ran": True, "frames", "size", "detections", "max_abs_diff", "tolerance"}``, or
+    ``{"ran": False, "reason"}`` for a float16 export on CPU (loaded back, not run).
+    Raises ``ValueError`` for bad arguments, ``FileExistsError``, :class:`ExportError`.
+    """
+    out_path = Path(out)
+    if out_path.exists() and not overwrite:
+        raise FileExistsError(f"output {out_path} exists; pass --overwrite to replace it")
+    if out_path.is_dir():
+        raise ValueError(f"--out {out_path} is a folder; expected a file path such as model.pt")
+    if not isinstance(window, int) or window < 1:
+        raise ValueError(f"--window must be a positive number of frames, got {window!r}")
+    if (height is None) != (width is None):
+        raise ValueError("--height and --width must be given together (or neither, for any input size)")
+    if height is not None and (height < 1 or width < 1):
+        raise ValueError(f"--height/--width must be positive, got {height}x{width}")
+    if str(device).startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"--device {device}: CUDA is not available on this machine")
+    if not (str(device) == "cpu" or str(device).startswith("cuda")):
+        raise ValueError(f"--device: expected cpu, cuda or cuda:N, got {device!r}")
+    tracker = _resolve_tracker_config(tracker_config, None)
+    keep, offset = default_keep(cfg, window)
+
+    # A private copy: the caller's network keeps its dtype/device.
+    net = copy.deepcopy(net).eval().to(device)
+    if half:
+        net = net.half()
+    wrapper = DeployedSegTrack(net, window, height or 0, width or 0)
+    with quiet_jit_deprecation():
+        scripted = torch.jit.script(wrapper)
+    dtype = "float16" if half else "float32"
+    meta: dict[str, Any] = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "segtrack_version": segtrack.__version__,
+        "torch_version": torch.__version__,
+        "torchvision_version": torchvision.__version__,
+        "signature": SIGNATURE,
+        "class_names": [CLASS_NAMES.get(i, "background" if i == 0 else f"class{i}") for i in range(cfg.num_classes)],
+        "input": {
+            "layout": "TCHW",
+            "channels": "RGB",
+            "dtypes": ["uint8", "float"],
+            "uint8_scale": 1.0 / 255.0,
+            "float_range": [0.0, 1.0],
+            "normalisation": {"mean": list(IMAGENET_MEAN), "std": list(IMAGENET_STD), "inside_model": True},
+            "resize": (
+                "resize frames to input_size with cv2.INTER_AREA" if height is not None else
+                "frames of any size; the runner resizes with cv2.INTER_AREA by model_config min_size/max_size "
+                "(shorter side to min_size unless the longer side exceeds max_size), none when they are null"
+            ),
+        },
+        "input_size": [int(height), int(width)] if height is not None else None,
+        "window": window,
+        "max_window": window,
+        "keep": keep,
+        "offset": offset,
+        "num_state": wrapper.num_state,
+        "dtype": dtype,
+        "device": str(device),
+        "embedding_dim": int(cfg.embedding_dim),
+        "mask_threshold": 0.5,
+        "tracker": tracker.to_dict(),
+        "model_config": cfg.to_dict(),
+        "training": training or {"checkpoint": None},
+    }
+    buffer = io.BytesIO()
+    with quiet_jit_deprecation():
+        torch.jit.save(scripted, buffer, _extra_files={META_FILE: metadata_json(meta)})
+    data = buffer.getvalue()
+    report: dict[str, Any] | None = None
+    if verify:
+        with quiet_jit_deprecation():
+            loaded = torch.jit.load(io.BytesIO(data), map_location=device)
+        if half and not str(device).startswith("cuda"):
+            # torchvision's CPU nms/roi_align have no float16 kernels: the file loads, it cannot run here.
+            report = {"ran": False, "reason": "float16 export verified by loading only (it runs on CUDA)"}
+        else:
+            report = _verify(net, loaded, cfg, height, width, window, dtype, device)
+    atomic_write_bytes(out_path, data)
+    return {"path": str(out_path), "bytes": len(data), "metadata": meta, "verify": report}
+
+
+def _verify(
+    net: torch.nn.Module,
+    loaded: torch.jit.ScriptModule,
+    cfg: Any,
+    height: int | None,
+    width: int | None,
+    window: int,
+    dtype: str,
+    device: str,
+) -> dict[str, Any]:
+    size = (height, width) if height is not None else inference_size(cfg, *VERIFY_SIZE)
+    frames = min(VERIFY_FRAMES, window)
+    generator = torch.Generator().manual_seed(0)
+    images = torch.randint(0, 256, (frames, 3, size[0], size[1]), dtype=torch.uint8, generator=generator)
+    try:
+        with torch.inference_mode():
+            scripted_dets, _ = loaded(images, [], frames)
+            eager_dets, _ = net.stream(images.to(device).float().div(255.0).to(getattr(torch, dtype)), [], frames)
+    except RuntimeError as err:
+        raise ExportError(f"the exported module failed on a {frames}x3x{size[0]}x{size[1]} test window: {err}") from err
+    worst = 0.0
+    count = 0
+    for i, (a, b) in enumerate(zip(eager_dets, scripted_dets)):
+        if a["boxes"].shape[0] != b["boxes"].shape[0]:
+            raise ExportError(
+                f"frame {i} of the test window: eager network found {a['boxes'].shape[0]} detections, "
+                f"the exported module {b['boxes'].shape[0]}"
+            )
+        count += int(a["boxes"].shape[0])
+        for key in ("boxes", "scores", "masks", "embeddings"):
+            if a[key].numel():
+                worst = max(worst, float((a[key].double() - b[key].double()).abs().max()))
+    tolerance = VERIFY_TOLERANCE[dtype]
+    if worst > tolerance:
+        raise ExportError(f"the exported module differs from the eager network by {worst:.3g} (> {tolerance})")
+    return {"ran": True, "frames": frames, "size": list(size), "detections": count, "max_abs_diff": worst, "tolerance": tolerance}
