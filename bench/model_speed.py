@@ -117,6 +117,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--configs", nargs="+", default=list(TABLE3_CONFIGS), help="subset of cfg1..cfg9")
     parser.add_argument("--json", action="store_true", help="print the result as JSON only")
+    parser.add_argument(
+        "--no-export", action="store_true", help="skip the scripted-vs-eager and end-to-end fps part (bench/export_speed.py)"
+    )
     args = parser.parse_args(argv)
     for name in ("window", "height", "width", "rois", "detections", "reps"):
         if getattr(args, name) < 1:
@@ -127,6 +130,13 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         parser.error(f"unknown configurations {unknown}; choose from {list(TABLE3_CONFIGS)}")
     result = measure(args)
+    if not args.no_export:
+        # The exported-model numbers (issue 8) live in export_speed.py; merged here so one
+        # command gives the whole picture, including on a GPU with --device cuda.
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from export_speed import export_results
+
+        result.update(export_results(device=args.device))
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
@@ -142,6 +152,10 @@ def main(argv: list[str] | None = None) -> int:
             f"PONO alone (ResNet-50 to conv4): {p['backbone_ms_per_frame_plain']:.1f} -> "
             f"{p['backbone_ms_per_frame_pono']:.1f} ms/frame (x{p['overhead_ratio']:.3f})"
         )
+    if "scripted_over_eager" in result:
+        fps = result["end_to_end_fps"]
+        print(f"scripted / eager time: {result['scripted_over_eager']:.3f}")
+        print(f"end-to-end fps (decode + network + tracker + writing): full {fps['full']:.3f}, half {fps['half']:.3f}")
     return 0
 
 
