@@ -28,7 +28,7 @@ from segtrack.data.mots_txt import CLASS_NAMES
 from segtrack.deploy.deployed_module import DeployedSegTrack
 from segtrack.deploy.load import quiet_jit_deprecation
 from segtrack.deploy.metadata import FORMAT, FORMAT_VERSION, META_FILE, SIGNATURE, metadata_json
-from segtrack.inference.runner import DEFAULT_WINDOW, _resolve_tracker_config, default_keep, inference_size
+from segtrack.inference.runner import DEFAULT_WINDOW, resolve_tracker_config, default_keep, inference_size
 from segtrack.models.transform import IMAGENET_MEAN, IMAGENET_STD
 from segtrack.utils.atomic import atomic_write_bytes
 
@@ -70,7 +70,7 @@ def export_checkpoint(
         "global_step": ckpt_meta["global_step"],
         "hyper_parameters": ckpt_meta["hyper_parameters"],
     }
-    tracker = _resolve_tracker_config(tracker_config, ckpt_meta.get("tracker_config"))
+    tracker = resolve_tracker_config(tracker_config, ckpt_meta.get("tracker_config"))
     return export_network(
         net, cfg, out, window=window, height=height, width=width, half=half, device=device,
         tracker_config=tracker, training=training, verify=verify, overwrite=overwrite,
@@ -127,7 +127,7 @@ def export_network(
         raise ValueError(f"--device {device}: CUDA is not available on this machine")
     if not (str(device) == "cpu" or str(device).startswith("cuda")):
         raise ValueError(f"--device: expected cpu, cuda or cuda:N, got {device!r}")
-    tracker = _resolve_tracker_config(tracker_config, None)
+    tracker = resolve_tracker_config(tracker_config, None)
     keep, offset = default_keep(cfg, window)
 
     # A private copy: the caller's network keeps its dtype/device.

@@ -113,7 +113,7 @@ def _resolve_network(network: Any, model_config: Any) -> tuple[torch.nn.Module, 
     return network, cfg, None
 
 
-def _resolve_tracker_config(tracker_config: Any, from_checkpoint: dict[str, Any] | None) -> TrackerConfig:
+def resolve_tracker_config(tracker_config: Any, from_checkpoint: dict[str, Any] | None) -> TrackerConfig:
     if tracker_config is None:
         # The tracker the training run validated with travels in the checkpoint.
         return TrackerConfig.from_dict(from_checkpoint) if from_checkpoint else TrackerConfig()
@@ -186,7 +186,7 @@ def track_source(
     if len(set(names)) != len(names):
         raise ValueError(f"{source}: sequence names repeat ({names}); each needs its own <seq>.txt")
     net, cfg, meta = _resolve_network(network, model_config)
-    tracker_cfg = _resolve_tracker_config(tracker_config, meta.get("tracker_config") if meta else None)
+    tracker_cfg = resolve_tracker_config(tracker_config, meta.get("tracker_config") if meta else None)
     T = DEFAULT_WINDOW if window is None else window
     if keep is None:
         keep_, offset = default_keep(cfg, T)
