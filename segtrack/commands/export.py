@@ -15,25 +15,17 @@ import argparse
 import sys
 
 from segtrack.cli import CommandError
+from segtrack.utils.argtypes import positive_int
 
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", required=True, metavar="CKPT", help="segtrack checkpoint (.ckpt) written by training")
     parser.add_argument("--out", required=True, metavar="MODEL_PT", help="TorchScript file to write (e.g. model.pt)")
-    parser.add_argument("--height", type=_positive_int, default=None, metavar="H", help="fix the input height (with --width)")
-    parser.add_argument("--width", type=_positive_int, default=None, metavar="W", help="fix the input width (with --height)")
+    parser.add_argument("--height", type=positive_int, default=None, metavar="H", help="fix the input height (with --width)")
+    parser.add_argument("--width", type=positive_int, default=None, metavar="W", help="fix the input width (with --height)")
     parser.add_argument("--half", action="store_true", help="float16 weights (runs on CUDA; on CPU the file builds and loads)")
-    parser.add_argument("--window", type=_positive_int, default=8, metavar="T", help="window length = longest window accepted (default 8)")
+    parser.add_argument("--window", type=positive_int, default=8, metavar="T", help="window length = longest window accepted (default 8)")
     parser.add_argument("--device", default="cpu", help="device to script and verify on: cpu, cuda or cuda:N (default cpu)")
     parser.add_argument("--tracker", metavar="YAML", default=None, help="tracker defaults to store (default: the checkpoint's)")
     parser.add_argument("--no-verify", action="store_true", help="skip running the exported file against the eager network")

@@ -11,23 +11,9 @@ import argparse
 import sys
 
 from segtrack.cli import CommandError
+from segtrack.utils.argtypes import image_size, positive_int
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
-def _size(text: str) -> tuple[int, int]:
-    parts = text.lower().split("x")
-    if len(parts) != 2:
-        raise argparse.ArgumentTypeError(f"expected HEIGHTxWIDTH (e.g. 192x320), got {text!r}")
-    return (_positive_int(parts[0]), _positive_int(parts[1]))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -46,10 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="tracker config (default: the one stored in the checkpoint, else configs/tracker/default.yaml's values)",
     )
     parser.add_argument("--seqmap", metavar="FILE", default=None, help="with a dataset root: the sequences and frame ranges to run")
-    parser.add_argument("--window", type=_positive_int, default=None, metavar="T", help="frames per network window (default 8)")
+    parser.add_argument("--window", type=positive_int, default=None, metavar="T", help="frames per network window (default 8)")
     parser.add_argument(
         "--keep",
-        type=_positive_int,
+        type=positive_int,
         default=None,
         metavar="K",
         help="frames emitted per window, 1..T (default: by temporal module; bilstm T/2, conv3d T-2*layers, else T)",
@@ -60,8 +46,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-video", action="store_true", help="do not write the overlay video")
     parser.add_argument("--trajectories", action="store_true", help="draw each track's recent path in the overlay video")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
-    parser.add_argument("--max-frames", type=_positive_int, default=None, metavar="N", help="read at most N frames of each sequence")
-    parser.add_argument("--input-size", type=_size, default=None, metavar="HxW", help="network input size (default: from the checkpoint's config)")
+    parser.add_argument("--max-frames", type=positive_int, default=None, metavar="N", help="read at most N frames of each sequence")
+    parser.add_argument("--input-size", type=image_size, default=None, metavar="HxW", help="network input size (default: from the checkpoint's config)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar (warnings are still printed)")
 
 

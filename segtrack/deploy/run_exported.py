@@ -29,6 +29,7 @@ import torch
 
 from segtrack.deploy.load import load_exported
 from segtrack.inference import track_source
+from segtrack.utils.argtypes import positive_int
 
 
 def run_exported(
@@ -101,15 +102,6 @@ def run_module(
     )
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -120,13 +112,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--source", required=True, metavar="PATH", help="video file, image folder or dataset root")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder (refused if it exists, unless --overwrite)")
     parser.add_argument("--tracker", metavar="YAML", default=None, help="tracker config (default: the one in the file)")
-    parser.add_argument("--window", type=_positive_int, default=None, metavar="T", help="frames per window (default: the export's)")
-    parser.add_argument("--keep", type=_positive_int, default=None, metavar="K", help="frames emitted per window (default by temporal module)")
+    parser.add_argument("--window", type=positive_int, default=None, metavar="T", help="frames per window (default: the export's)")
+    parser.add_argument("--keep", type=positive_int, default=None, metavar="K", help="frames emitted per window (default by temporal module)")
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
     parser.add_argument("--seqmap", metavar="FILE", default=None, help="with a dataset root: the sequences to run")
     parser.add_argument("--png", action="store_true", help="also write 16-bit PNG instance maps")
     parser.add_argument("--no-video", action="store_true", help="do not write the overlay video")
-    parser.add_argument("--max-frames", type=_positive_int, default=None, metavar="N", help="read at most N frames per sequence")
+    parser.add_argument("--max-frames", type=positive_int, default=None, metavar="N", help="read at most N frames per sequence")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
