@@ -1,0 +1,90 @@
+# The demo (`segtrack demo --out runs/demo`): procedural data generated on first use, the paper's
+# model (Table 3 cfg9: ResNet+PONO in every stage, Bi-ConvLSTM w=0.8, association vectors from
+# the mask) shrunk to train from scratch on 2 CPU cores within minutes:
+# ResNet-18 at 1/4 width with GroupNorm (no pretrained weights, batches of one window), 96x192
+# frames, windows of 4 frames, small anchors. `trainer.max_time` caps the training wall time so
+# the whole demo stays within 15 minutes on a slow machine.
+#
+#   python train.py fit --config configs/demo.yaml
+seed_everything: 0
+run_name: demo
+trainer:
+  accelerator: cpu
+  devices: 1
+  max_epochs: 12
+  max_time: "00:00:09:00"      # DD:HH:MM:SS; stops earlier on a slow machine
+  check_val_every_n_epoch: 4
+  num_sanity_val_steps: 0
+  log_every_n_steps: 10
+  gradient_clip_val: 5.0
+  enable_progress_bar: false
+  enable_model_summary: false
+checkpoint:
+  monitor: val/sMOTSA_mean
+  mode: max
+last_every_n_steps: 100
+model:
+  class_path: segtrack.training.SegTrackModule
+  init_args:
+    network:
+      backbone_depth: 18
+      base_width: 16
+      norm: group
+      pono_stages: [1, 2, 3, 4]
+      layout: c4
+      temporal: bilstm
+      temporal_layers: 1
+      temporal_hidden: 16
+      temporal_weight: 0.8
+      association_source: mask
+      embedding_dim: 128
+      anchor_sizes: [8, 16, 32, 64]
+      anchor_ratios: [0.5, 1.0, 2.0]
+      rpn_batch_size_per_image: 64
+      rpn_pre_nms_top_n_train: 300
+      rpn_post_nms_top_n_train: 100
+      rpn_pre_nms_top_n_test: 150
+      rpn_post_nms_top_n_test: 50
+      box_batch_size_per_image: 16   # the RoI heads dominate the step time on a CPU
+      box_positive_fraction: 0.5
+      mask_head_channels: 16
+      detections_per_img: 20
+    loss_weights:
+      loss_objectness: 1.0
+      loss_rpn_box_reg: 1.0
+      loss_classifier: 1.0
+      loss_box_reg: 1.0
+      loss_mask: 1.0
+      loss_association: 1.0
+    optimizer: adam
+    lr: 1.0e-3
+    lr_schedule: constant
+    warmup_steps: 50
+    tracker_config: configs/tracker/default.yaml
+    # Score thresholds picked on the procedural val split with a trained demo checkpoint
+    # (like Track R-CNN's per-class values tuned on KITTI MOTS val): a briefly trained network
+    # scores many false positives highly, so the thresholds sit high.
+    tracker_overrides:
+      classes:
+        car: {score_threshold: 0.95, max_embedding_distance: 1.0, keep_alive: 4}
+        pedestrian: {score_threshold: 0.97, max_embedding_distance: 1.0, keep_alive: 6}
+    num_val_panels: 4
+data:
+  class_path: segtrack.training.MotsDataModule
+  init_args:
+    root: runs/demo_data
+    window: 4
+    stride: 1
+    batch_size: 1
+    num_workers: 1
+    augment:
+      hflip_prob: 0.5
+      scale_range: [1.0, 1.0]
+      brightness: 0.1
+      gamma: 0.1
+    generate_procedural:
+      sequences: 8
+      frames: 40
+      height: 96
+      width: 192
+      seed: 0

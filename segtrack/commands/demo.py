@@ -1,0 +1,165 @@
+"""``segtrack demo``: the whole pipeline on the built-in procedural dataset, on a CPU, in minutes.
+
+1. generates the procedural dataset (KITTI MOTS layout) into ``OUT/data``;
+2. trains ``configs/demo.yaml`` (the paper's model, shrunk) with checkpoints in
+   ``OUT/checkpoints/demo/`` and TensorBoard logs in ``OUT/tensorboard/``;
+3. tracks the val sequences with the trained checkpoint (``OUT/tracks/<seq>.txt``,
+   ``OUT/tracks/<seq>_overlay.mp4``), copies the first overlay video to ``OUT/overlay.mp4`` and
+   one of its frames to ``OUT/overlay_frame.png``;
+4. evaluates against the ground truth, writes ``OUT/metrics.json`` (the ``segtrack eval --json``
+   layout, plus a ``"demo"`` entry with timings) and prints the metrics table.
+
+``OUT`` is built in a temporary sibling and appears only when every step succeeded. ``--fast``
+runs a tiny version (a few frames, a few steps) that checks the pipeline in about a minute.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from segtrack.cli import CommandError
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_CONFIG = REPO_ROOT / "configs" / "demo.yaml"
+
+# --fast: every size cut to the bone; the numbers it prints mean nothing, the pipeline is checked.
+FAST_OVERRIDES: list[str] = [
+    "--data.init_args.generate_procedural.sequences", "2",
+    "--data.init_args.generate_procedural.frames", "6",
+    "--data.init_args.generate_procedural.height", "64",
+    "--data.init_args.generate_procedural.width", "96",
+    "--data.init_args.window", "3",
+    "--data.init_args.num_workers", "0",
+    "--trainer.max_epochs", "1",
+    "--trainer.limit_train_batches", "2",
+    "--trainer.check_val_every_n_epoch", "1",
+    "--last_every_n_steps", "0",
+    "--model.init_args.network.base_width", "8",
+    "--model.init_args.network.temporal_hidden", "8",
+    "--model.init_args.network.mask_head_channels", "8",
+    "--model.init_args.network.rpn_pre_nms_top_n_test", "50",
+    "--model.init_args.network.rpn_post_nms_top_n_test", "20",
+    "--model.init_args.network.detections_per_img", "10",
+]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="runs/demo", metavar="DIR",
+                        help="output folder (default runs/demo; refused if it exists, unless --overwrite)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
+    parser.add_argument("--fast", action="store_true", help="tiny run that checks the whole pipeline in about a minute")
+    parser.add_argument("--config", default=str(DEFAULT_CONFIG), metavar="YAML",
+                        help=f"training config (default {DEFAULT_CONFIG.relative_to(REPO_ROOT)})")
+    parser.add_argument("--max-minutes", type=float, default=None, metavar="MIN",
+                        help="cap the training wall time (default: the config's trainer.max_time)")
+
+
+def _train(config: Path, tmp: Path, extra: list[str]) -> Any:
+    import warnings
+
+    from segtrack.training.cli import SegTrackCLI
+
+    # LightningCLI warns when args= is given while sys.argv holds the demo's own arguments.
+    warnings.filterwarnings("ignore", message="LightningCLI's args parameter")
+
+    args = [
+        "fit", "--config", str(config),
+        "--run_name", "demo",
+        "--checkpoint_root", str(tmp / "checkpoints"),
+        "--log_root", str(tmp / "tensorboard"),
+        "--data.init_args.root", str(tmp / "data"),
+        "--model.init_args.tracker_config", str(REPO_ROOT / "configs" / "tracker" / "default.yaml"),
+        *extra,
+    ]
+    return SegTrackCLI(args=args)
+
+
+def _first_frame_png(video: Path, target: Path, index: int) -> None:
+    import cv2
+
+    cap = cv2.VideoCapture(str(video))
+    try:
+        frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) or 1
+        cap.set(cv2.CAP_PROP_POS_FRAMES, min(index, frames - 1))
+        ok, image = cap.read()
+    finally:
+        cap.release()
+    if not ok:
+        raise CommandError(f"{video}: cannot read a frame of the overlay video")
+    if not cv2.imwrite(str(target), image):
+        raise CommandError(f"{target}: cannot write the PNG")
+
+
+def run(args: argparse.Namespace) -> int:
+    from segtrack.inference import track_source
+    from segtrack.metrics import evaluate_dirs, format_table, to_json
+    from segtrack.utils.atomic import atomic_directory, atomic_write_text
+
+    config = Path(args.config)
+    if not config.is_file():
+        raise CommandError(f"--config {config}: not found (the demo config lives in the repository's configs/)")
+    out = Path(args.out)
+    if out.exists() and not args.overwrite:
+        raise FileExistsError(f"output {out} exists; pass --overwrite to replace it")
+    extra = list(FAST_OVERRIDES) if args.fast else []
+    if args.max_minutes is not None:
+        if not args.max_minutes > 0:
+            raise CommandError(f"--max-minutes: expected a positive number, got {args.max_minutes}")
+        seconds = int(args.max_minutes * 60)
+        extra += ["--trainer.max_time", f"00:{seconds // 3600:02d}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"]
+
+    started = time.perf_counter()
+    timings: dict[str, float] = {}
+    with atomic_directory(out, overwrite=args.overwrite) as tmp:
+        print(f"segtrack demo: training {config} (outputs in {out})", file=sys.stderr)
+        cli = _train(config, tmp, extra)
+        timings["train_s"] = time.perf_counter() - started
+        trainer, datamodule = cli.trainer, cli.datamodule
+        saved = Path(trainer.checkpoint_callback.dirpath) / "config.yaml"
+        if saved.is_file():
+            # The run's config must name where the folder ends up, so that it can be resumed
+            # (python train.py fit --config OUT/checkpoints/demo/config.yaml --ckpt_path last).
+            atomic_write_text(saved, saved.read_text().replace(str(tmp), str(out)))
+        last = Path(trainer.checkpoint_callback.dirpath) / "last.ckpt"
+        if not last.is_file():
+            raise CommandError(f"training wrote no checkpoint ({last}); see the messages above")
+        data_root = Path(datamodule.root)
+        seqmap = Path(datamodule._seqmap(datamodule.val_seqmap))
+
+        t0 = time.perf_counter()
+        summary = track_source(
+            str(last), data_root, tmp / "tracks", seqmap=seqmap, window=datamodule.val_window,
+            write_video=True, progress=False,
+        )
+        timings["track_s"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        report = evaluate_dirs(data_root, tmp / "tracks", seqmap)
+        timings["eval_s"] = time.perf_counter() - t0
+
+        videos = sorted((tmp / "tracks").glob("*_overlay.mp4"))
+        if not videos:
+            raise CommandError(f"tracking wrote no overlay video in {tmp / 'tracks'}")
+        shutil.copyfile(videos[0], tmp / "overlay.mp4")
+        _first_frame_png(videos[0], tmp / "overlay_frame.png", index=summary["sequences"][videos[0].name[:-len("_overlay.mp4")]]["frames"] // 2)
+        timings["total_s"] = time.perf_counter() - started
+        report_with_demo = dict(report)
+        report_with_demo["demo"] = {
+            "config": str(config),
+            "fast": bool(args.fast),
+            "checkpoint": str(out / "checkpoints" / "demo" / "last.ckpt"),
+            "global_step": int(trainer.global_step),
+            "epochs": int(trainer.current_epoch),
+            "seconds": {k: round(v, 1) for k, v in timings.items()},
+            "tracking_fps": round(float(summary["fps"]), 2),
+        }
+        atomic_write_text(tmp / "metrics.json", to_json(report_with_demo))
+    print(format_table(report, per_sequence=False))
+    print(f"segtrack demo: {trainer.global_step} steps, {timings['total_s'] / 60:.1f} min in all "
+          f"(train {timings['train_s'] / 60:.1f}); metrics in {out / 'metrics.json'}, video {out / 'overlay.mp4'}")
+    return 0

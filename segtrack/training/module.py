@@ -1,0 +1,343 @@
+"""``SegTrackModule``: the thin LightningModule around :class:`segtrack.models.SegTrackNet`.
+
+It owns the steps, the loss-weight table, the optimiser and schedule, and logging. The network it
+wraps (``self.net``) imports no Lightning, so export and inference never need this file.
+
+Logged scalars: ``train/<loss>`` (raw), ``train/weighted/<loss>``, ``train/loss`` (weighted sum),
+``lr`` (by ``LearningRateMonitor``), and after each validation epoch ``val/sMOTSA_car``,
+``val/sMOTSA_pedestrian``, ``val/sMOTSA_mean``, ``val/MOTSA_*``, ``val/MOTSP_*``, ``val/IDS_*``,
+``val/HOTA_*`` from tracking and evaluating all val windows (see :mod:`segtrack.training.validation`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+import torch
+from lightning.pytorch import LightningModule
+
+from segtrack.training.callbacks import check_finite_losses
+from segtrack.training.checkpoint import MODEL_CONFIG_KEY, TRACKER_CONFIG_KEY
+from segtrack.training.validation import (
+    CompactDetections,
+    DetectionCollector,
+    flatten_metrics,
+    resize_detections,
+    track_and_evaluate,
+)
+
+#: The network's training losses and their default weights (Track R-CNN weighs all terms 1).
+DEFAULT_LOSS_WEIGHTS: dict[str, float] = {
+    "loss_objectness": 1.0,
+    "loss_rpn_box_reg": 1.0,
+    "loss_classifier": 1.0,
+    "loss_box_reg": 1.0,
+    "loss_mask": 1.0,
+    "loss_association": 1.0,
+}
+OPTIMIZERS = ("adam", "adamw", "sgd")
+LR_SCHEDULES = ("constant", "step", "cosine")
+
+Window = tuple[torch.Tensor, list[dict[str, torch.Tensor]], dict[str, Any]]
+
+
+def _plain(value: Any) -> Any:
+    """Turn jsonargparse Namespaces / tuples / Paths into plain dicts, lists and strings."""
+    if hasattr(value, "as_dict") and callable(value.as_dict):
+        value = value.as_dict()
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    return value
+
+
+class SegTrackModule(LightningModule):
+    """Train and validate a :class:`segtrack.models.SegTrackNet`.
+
+    Args:
+        network: fields of :class:`segtrack.models.ModelConfig` (nested mapping; unspecified fields
+            keep their defaults). Stored, fully resolved, as ``hyper_parameters["model_config"]``.
+        loss_weights: weight per network loss name (missing names weigh 1; unknown names are an error).
+        optimizer: ``adam`` (Track R-CNN), ``adamw`` or ``sgd`` (momentum ``momentum``).
+        lr: base learning rate.
+        weight_decay: L2 / decoupled weight decay.
+        momentum: SGD momentum (ignored by Adam).
+        lr_schedule: ``constant``, ``step`` (multiply by ``lr_gamma`` at each step in
+            ``lr_milestones``) or ``cosine`` (to ``lr * min_lr_ratio`` at the last training step).
+        warmup_steps: linear warm-up from ``lr / 10`` over this many optimiser steps.
+        tracker_config: YAML of ``segtrack.tracking.TrackerConfig`` used by validation (default:
+            the tracker's Track R-CNN values); the resolved config travels in the checkpoint.
+        tracker_overrides: fields that override the tracker YAML (e.g. per-class thresholds).
+        pretrained_backbone: local file with an ImageNet ResNet or COCO Mask R-CNN state dict.
+        mask_threshold: probability above which a predicted mask pixel is foreground.
+        num_val_panels: validation frames drawn into TensorBoard image panels.
+        iou_rule: evaluation matching rule (``trackeval``: IoU >= 0.5, ``mots_tools``: > 0.5).
+        val_loss: also compute the training losses on val windows (``val/loss``; costs a second pass).
+    """
+
+    def __init__(
+        self,
+        network: Optional[dict[str, Any]] = None,
+        loss_weights: Optional[dict[str, float]] = None,
+        optimizer: str = "adam",
+        lr: float = 1e-4,
+        weight_decay: float = 0.0,
+        momentum: float = 0.9,
+        lr_schedule: str = "constant",
+        lr_milestones: Optional[list[int]] = None,
+        lr_gamma: float = 0.1,
+        min_lr_ratio: float = 0.01,
+        warmup_steps: int = 0,
+        tracker_config: Optional[str] = None,
+        tracker_overrides: Optional[dict[str, Any]] = None,
+        pretrained_backbone: Optional[str] = None,
+        mask_threshold: float = 0.5,
+        num_val_panels: int = 4,
+        iou_rule: str = "trackeval",
+        val_loss: bool = False,
+    ) -> None:
+        super().__init__()
+        from segtrack.models import ModelConfig, build_model
+
+        if optimizer not in OPTIMIZERS:
+            raise ValueError(f"model.init_args.optimizer: expected one of {OPTIMIZERS}, got {optimizer!r}")
+        if lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"model.init_args.lr_schedule: expected one of {LR_SCHEDULES}, got {lr_schedule!r}")
+        if not (lr > 0 and math.isfinite(lr)):
+            raise ValueError(f"model.init_args.lr: expected a positive learning rate, got {lr!r}")
+        weights = dict(DEFAULT_LOSS_WEIGHTS)
+        for name, value in _plain(loss_weights or {}).items():
+            if name not in DEFAULT_LOSS_WEIGHTS:
+                raise ValueError(f"model.init_args.loss_weights: unknown loss {name!r}; "
+                                 f"expected some of {sorted(DEFAULT_LOSS_WEIGHTS)}")
+            if not (isinstance(value, (int, float)) and math.isfinite(float(value)) and float(value) >= 0):
+                raise ValueError(f"model.init_args.loss_weights.{name}: expected a finite weight >= 0, got {value!r}")
+            weights[name] = float(value)
+        cfg = ModelConfig.from_dict(_plain(network or {}))
+        tracker = self._resolve_tracker(tracker_config, _plain(tracker_overrides or {}))
+
+        self.model_config = cfg
+        self.loss_weights = weights
+        self.tracker_cfg = tracker
+        # Detections below every class's threshold never reach a track: drop them early.
+        self._min_track_score = min((c.score_threshold for c in tracker.classes.values()), default=0.0)
+        self.net = build_model(cfg)
+        if pretrained_backbone:
+            from segtrack.training.pretrained import load_pretrained_backbone
+
+            load_pretrained_backbone(self.net, pretrained_backbone)
+
+        self.save_hyperparameters()
+        # The rebuild-from-file contract: plain dicts only, fully resolved (so a later change of
+        # ModelConfig defaults cannot change what an old checkpoint rebuilds).
+        self.hparams["network"] = cfg.to_dict()
+        self.hparams[MODEL_CONFIG_KEY] = cfg.to_dict()
+        self.hparams["loss_weights"] = weights
+        self.hparams[TRACKER_CONFIG_KEY] = _tracker_to_dict(tracker)
+
+        self.val_collector = DetectionCollector(keep_images=num_val_panels)
+        self.val_panels: list[tuple[str, np.ndarray, list[Any]]] = []
+        self.last_val_metrics: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------ configuration helpers
+    @staticmethod
+    def _resolve_tracker(path: Optional[str], overrides: dict[str, Any]) -> Any:
+        from segtrack.tracking import TrackerConfig
+
+        if path:
+            if not Path(path).is_file():
+                raise FileNotFoundError(f"model.init_args.tracker_config: {path} not found")
+            cfg = TrackerConfig.from_yaml(path)
+        else:
+            cfg = TrackerConfig()
+        if overrides:
+            cfg = _tracker_from_dict(_deep_merge(_tracker_to_dict(cfg), overrides))
+        return cfg
+
+    # ------------------------------------------------------------------ steps
+    def forward(self, images: torch.Tensor, targets: Optional[list[dict[str, torch.Tensor]]] = None) -> Any:
+        return self.net(images, targets)
+
+    def _window_losses(self, batch: list[Window]) -> dict[str, torch.Tensor]:
+        """Raw losses averaged over the windows of the batch (one network call per window)."""
+        totals: dict[str, torch.Tensor] = {}
+        for images, targets, _info in batch:
+            losses, _ = self.net(images, targets)
+            for name, value in losses.items():
+                totals[name] = totals[name] + value if name in totals else value
+        return {name: value / len(batch) for name, value in totals.items()}
+
+    def training_step(self, batch: list[Window], batch_idx: int) -> torch.Tensor:
+        raw = self._window_losses(batch)
+        weighted = {name: value * self.loss_weights.get(name, 1.0) for name, value in raw.items()}
+        total = torch.stack(list(weighted.values())).sum()
+        # Before backward: a NaN must never reach the optimiser or a checkpoint.
+        check_finite_losses({**raw, "loss": total}, self.global_step)
+        n = len(batch)
+        for name, value in raw.items():
+            self.log(f"train/{name}", value.detach(), batch_size=n)
+            self.log(f"train/weighted/{name}", weighted[name].detach(), batch_size=n)
+        self.log("train/loss", total.detach(), prog_bar=True, batch_size=n)
+        return total
+
+    def on_validation_epoch_start(self) -> None:
+        self.val_collector = DetectionCollector(keep_images=self.hparams.num_val_panels)
+        self.val_panels = []
+
+    def validation_step(self, batch: list[Window], batch_idx: int) -> None:
+        from segtrack.tracking import FrameDetections
+
+        if self.hparams.val_loss:
+            was_training = self.net.training
+            self.net.train()
+            with torch.no_grad():
+                raw = self._window_losses(batch)
+            self.net.train(was_training)
+            if raw:
+                total = sum(v * self.loss_weights.get(k, 1.0) for k, v in raw.items())
+                self.log("val/loss", total, batch_size=len(batch), sync_dist=True)
+        threshold = float(self.hparams.mask_threshold)
+        for images, _targets, info in batch:
+            _, detections = self.net(images)
+            size = self._annotation_size(str(info["sequence"]))
+            for t, (frame, det) in enumerate(zip(info["frames"], detections)):
+                as_numpy = {k: v.detach().cpu().numpy() for k, v in det.items()}
+                if size is not None:
+                    as_numpy = resize_detections(as_numpy, size)
+                frame_dets = CompactDetections.from_frame(
+                    FrameDetections.from_network(as_numpy, mask_threshold=threshold), self._min_track_score
+                )
+                image = None
+                if len(self.val_collector.images) < self.val_collector.keep_images:
+                    image = (images[t].detach().cpu().clamp(0, 1) * 255).round().byte().permute(1, 2, 0).numpy()
+                    if size is not None and image.shape[:2] != tuple(size):
+                        import cv2
+
+                        image = cv2.resize(image, (size[1], size[0]), interpolation=cv2.INTER_LINEAR)
+                self.val_collector.add(str(info["sequence"]), int(frame), frame_dets, image)
+
+    def on_validation_epoch_end(self) -> None:
+        collector = self._gather_collector()
+        if len(collector) == 0:
+            return
+        root = self._val_root()
+        if root is None:
+            return
+        metrics, _results, tracked = track_and_evaluate(
+            collector, root, self.tracker_cfg, iou_rule=self.hparams.iou_rule
+        )
+        self.last_val_metrics = metrics
+        flat = flatten_metrics(metrics)
+        # Every rank computed the same numbers from the gathered detections: no reduction needed.
+        for name, value in flat.items():
+            self.log(name, value, prog_bar=name in ("val/sMOTSA_car", "val/sMOTSA_pedestrian"), sync_dist=False,
+                     rank_zero_only=False)
+        self.val_panels = [
+            (f"{seq}_{frame:06d}", image, tracked.get((seq, frame), []))
+            for (seq, frame), image in sorted(collector.images.items())
+        ]
+
+    def _gather_collector(self) -> DetectionCollector:
+        """Under DDP each rank saw a share of the windows; all ranks get the union."""
+        if self.trainer is None or self.trainer.world_size <= 1:
+            return self.val_collector
+        import torch.distributed as dist
+
+        gathered: list[Any] = [None] * self.trainer.world_size
+        dist.all_gather_object(gathered, self.val_collector)
+        merged = DetectionCollector(keep_images=self.val_collector.keep_images)
+        for part in gathered:
+            merged.merge(part)
+        return merged
+
+    def _annotation_size(self, sequence: str) -> Optional[tuple[int, int]]:
+        datamodule = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
+        if datamodule is None or not hasattr(datamodule, "annotation_size"):
+            return None
+        return datamodule.annotation_size(sequence)
+
+    def _val_root(self) -> Optional[str]:
+        datamodule = getattr(self.trainer, "datamodule", None)
+        root = getattr(datamodule, "root", None)
+        return None if root is None else str(root)
+
+    # ------------------------------------------------------------------ exact resume
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        # The RPN / RoI samplers draw from torch's global generator: saving it makes a resumed
+        # run draw the same samples as the uninterrupted one (a ByteTensor: weights_only-safe).
+        checkpoint["segtrack_torch_rng"] = torch.get_rng_state()
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        state = checkpoint.get("segtrack_torch_rng")
+        if isinstance(state, torch.Tensor):
+            torch.set_rng_state(state)
+
+    # ------------------------------------------------------------------ optimisation
+    def configure_optimizers(self) -> Any:
+        hp = self.hparams
+        params = [p for p in self.net.parameters() if p.requires_grad]
+        if hp.optimizer == "adam":
+            opt: torch.optim.Optimizer = torch.optim.Adam(params, lr=hp.lr, weight_decay=hp.weight_decay)
+        elif hp.optimizer == "adamw":
+            opt = torch.optim.AdamW(params, lr=hp.lr, weight_decay=hp.weight_decay)
+        else:
+            opt = torch.optim.SGD(params, lr=hp.lr, momentum=hp.momentum, weight_decay=hp.weight_decay)
+        total_steps = max(1, int(self.trainer.estimated_stepping_batches)) if self.trainer is not None else 1
+        factor = lr_factor_fn(hp.lr_schedule, hp.warmup_steps, list(hp.lr_milestones or []), hp.lr_gamma,
+                              hp.min_lr_ratio, total_steps)
+        scheduler = torch.optim.lr_scheduler.LambdaLR(opt, factor)
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": scheduler, "interval": "step", "name": "lr"}}
+
+
+def lr_factor_fn(
+    schedule: str, warmup_steps: int, milestones: list[int], gamma: float, min_ratio: float, total_steps: int
+) -> Any:
+    """The multiplier of the base learning rate at optimiser step ``s`` (for ``LambdaLR``)."""
+
+    def factor(step: int) -> float:
+        if schedule == "step":
+            value = gamma ** sum(1 for m in milestones if step >= m)
+        elif schedule == "cosine":
+            progress = min(1.0, step / max(1, total_steps - 1))
+            value = min_ratio + (1.0 - min_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress))
+        else:
+            value = 1.0
+        if warmup_steps > 0 and step < warmup_steps:
+            value *= 0.1 + 0.9 * step / warmup_steps
+        return value
+
+    return factor
+
+
+def _deep_merge(base: dict[str, Any], changes: dict[str, Any]) -> dict[str, Any]:
+    """``base`` updated by ``changes``, merging nested mappings key by key (per-class options)."""
+    out = dict(base)
+    for key, value in changes.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _tracker_to_dict(cfg: Any) -> dict[str, Any]:
+    if hasattr(cfg, "to_dict"):
+        return _plain(cfg.to_dict())
+    import dataclasses
+
+    return _plain(dataclasses.asdict(cfg))
+
+
+def _tracker_from_dict(data: dict[str, Any]) -> Any:
+    from segtrack.tracking import TrackerConfig
+
+    if hasattr(TrackerConfig, "from_dict"):
+        return TrackerConfig.from_dict(data)
+    return TrackerConfig(**data)

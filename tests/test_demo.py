@@ -1,0 +1,67 @@
+"""``segtrack demo --fast``: the whole pipeline (generate, train, track, evaluate, video) at tiny size."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _demo(*args: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OMP_NUM_THREADS": "2", "PYTHONWARNINGS": "ignore"}
+    return subprocess.run([sys.executable, "-m", "segtrack", "demo", *args], capture_output=True, text=True,
+                          env=env, timeout=900, cwd=REPO)
+
+
+@pytest.fixture(scope="module")
+def demo_out(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess]:
+    out = tmp_path_factory.mktemp("demo") / "demo"
+    result = _demo("--out", str(out), "--fast")
+    assert result.returncode == 0, result.stderr[-4000:]
+    return out, result
+
+
+def test_demo_writes_metrics_in_the_evaluation_layout(demo_out: tuple[Path, subprocess.CompletedProcess]) -> None:
+    out, result = demo_out
+    report = json.loads((out / "metrics.json").read_text())
+    for cls in ("car", "pedestrian"):
+        for key in ("sMOTSA", "MOTSA", "MOTSP", "HOTA", "IDS", "TP", "FP", "FN"):
+            assert key in report[cls], (cls, key)
+    # The val split's ground-truth masks were counted (TP + FN = all GT masks).
+    assert sum(report[c]["TP"] + report[c]["FN"] for c in ("car", "pedestrian")) > 0
+    assert set(report["sequences"]) == {"0001"}  # 2 sequences: the last one is val
+    assert report["demo"]["fast"] is True and report["demo"]["global_step"] == 2
+    # The printed table shows the same numbers.
+    assert "sMOTSA" in result.stdout and f"{report['pedestrian']['sMOTSA']:.2f}" in result.stdout
+
+
+def test_demo_writes_video_frame_and_checkpoint(demo_out: tuple[Path, subprocess.CompletedProcess]) -> None:
+    out, _ = demo_out
+    cap = cv2.VideoCapture(str(out / "overlay.mp4"))
+    frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    ok, image = cap.read()
+    cap.release()
+    assert ok and frames == 6 and image.shape[:2] == (64, 96)
+    png = cv2.imread(str(out / "overlay_frame.png"))
+    assert png is not None and png.shape == (64, 96, 3)
+    assert (out / "checkpoints" / "demo" / "last.ckpt").is_file()
+    config = (out / "checkpoints" / "demo" / "config.yaml").read_text()
+    assert ".tmp" not in config and str(out / "data") in config
+    assert (out / "tracks" / "0001.txt").is_file()
+    assert not list(out.parent.glob(".demo.*"))  # no temporary folder left behind
+
+
+def test_demo_refuses_an_existing_folder(demo_out: tuple[Path, subprocess.CompletedProcess]) -> None:
+    out, _ = demo_out
+    before = (out / "metrics.json").read_text()
+    result = _demo("--out", str(out), "--fast")
+    assert result.returncode == 2
+    assert "exists; pass --overwrite" in result.stderr
+    assert (out / "metrics.json").read_text() == before

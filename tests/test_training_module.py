@@ -1,0 +1,175 @@
+"""Unit behaviour of the training layer: loss weights, schedules, tracker overrides, validation
+plumbing (collector, resizing, metric names), pretrained backbone loading, data module errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from segtrack.models import TINY, build_model
+from segtrack.training.datamodule import MotsDataModule
+from segtrack.training.module import SegTrackModule, lr_factor_fn
+from segtrack.training.pretrained import load_pretrained_backbone, resnet_state_dict
+from segtrack.training.validation import DetectionCollector, flatten_metrics, resize_detections
+
+TINY_NET = {"backbone_depth": 18, "base_width": 8, "norm": "group", "temporal": "none", "mask_head_channels": 8}
+
+
+def test_loss_weights_are_applied_and_logged_raw_and_weighted(monkeypatch: pytest.MonkeyPatch) -> None:
+    module = SegTrackModule(network=TINY_NET, loss_weights={"loss_mask": 2.0, "loss_association": 0.0})
+    raw = {"loss_objectness": torch.tensor(0.5), "loss_mask": torch.tensor(1.5), "loss_association": torch.tensor(3.0)}
+    monkeypatch.setattr(module, "_window_losses", lambda batch: raw)
+    logged: dict[str, float] = {}
+    monkeypatch.setattr(module, "log", lambda name, value, **kw: logged.__setitem__(name, float(value)))
+    total = module.training_step([None], 0)
+    assert float(total) == pytest.approx(0.5 + 3.0 + 0.0)
+    assert logged["train/loss_mask"] == 1.5 and logged["train/weighted/loss_mask"] == 3.0
+    assert logged["train/weighted/loss_association"] == 0.0 and logged["train/loss"] == pytest.approx(3.5)
+
+
+def test_nan_in_training_step_raises_before_backward(monkeypatch: pytest.MonkeyPatch) -> None:
+    from segtrack.training.callbacks import NonFiniteLossError
+
+    module = SegTrackModule(network=TINY_NET)
+    monkeypatch.setattr(module, "_window_losses", lambda batch: {"loss_box_reg": torch.tensor(float("inf"))})
+    with pytest.raises(NonFiniteLossError, match=r"non-finite loss 'loss_box_reg' \(inf\) at step 0"):
+        module.training_step([None], 0)
+
+
+def test_bad_module_arguments_name_the_argument() -> None:
+    with pytest.raises(ValueError, match=r"loss_weights: unknown loss 'loss_maks'"):
+        SegTrackModule(network=TINY_NET, loss_weights={"loss_maks": 1.0})
+    with pytest.raises(ValueError, match=r"loss_weights.loss_mask: expected a finite weight >= 0"):
+        SegTrackModule(network=TINY_NET, loss_weights={"loss_mask": float("nan")})
+    with pytest.raises(ValueError, match=r"optimizer: expected one of"):
+        SegTrackModule(network=TINY_NET, optimizer="rmsprop")
+    with pytest.raises(ValueError, match=r"ModelConfig: unknown keys \['backbone_dept'\]"):
+        SegTrackModule(network={"backbone_dept": 18})
+    with pytest.raises(FileNotFoundError, match=r"tracker_config: .*nope.yaml not found"):
+        SegTrackModule(network=TINY_NET, tracker_config="nope.yaml")
+    with pytest.raises(FileNotFoundError, match=r"pretrained_backbone: .*missing.pth not found"):
+        SegTrackModule(network=TINY_NET, pretrained_backbone="missing.pth")
+
+
+def test_tracker_overrides_merge_per_class() -> None:
+    module = SegTrackModule(network=TINY_NET, tracker_overrides={"classes": {"pedestrian": {"keep_alive": 9}}})
+    ped, car = module.tracker_cfg.class_config(2), module.tracker_cfg.class_config(1)
+    assert (ped.keep_alive, ped.score_threshold) == (9, 0.94)  # the rest keeps Track R-CNN's values
+    assert (car.keep_alive, car.score_threshold) == (4, 0.85)
+    assert module.hparams["tracker"]["classes"]["pedestrian"]["keep_alive"] == 9
+    assert module.hparams["model_config"]["base_width"] == 8
+
+
+def test_lr_schedules() -> None:
+    step = lr_factor_fn("step", 0, [10, 20], 0.1, 0.0, 100)
+    assert [step(s) for s in (0, 9, 10, 19, 20)] == pytest.approx([1, 1, 0.1, 0.1, 0.01])
+    cosine = lr_factor_fn("cosine", 0, [], 0.1, 0.01, 101)
+    assert cosine(0) == pytest.approx(1.0) and cosine(50) == pytest.approx(0.505) and cosine(100) == pytest.approx(0.01)
+    warm = lr_factor_fn("constant", 10, [], 0.1, 0.0, 100)
+    assert [warm(0), warm(5), warm(10), warm(50)] == pytest.approx([0.1, 0.55, 1.0, 1.0])
+
+
+def test_collector_keeps_the_first_prediction_of_a_frame() -> None:
+    c = DetectionCollector(keep_images=1)
+    c.add("a", 3, "first", np.zeros((2, 2, 3), np.uint8))
+    c.add("a", 3, "second", np.ones((2, 2, 3), np.uint8))
+    c.add("a", 4, "other", np.ones((2, 2, 3), np.uint8))
+    other = DetectionCollector(keep_images=1)
+    other.add("b", 0, "b0")
+    other.add("a", 3, "ignored")
+    c.merge(other)
+    assert c.frames == {"a": {3: "first", 4: "other"}, "b": {0: "b0"}}
+    assert list(c.images) == [("a", 3)] and len(c) == 3
+
+
+def test_resize_detections_scales_masks_and_boxes() -> None:
+    masks = np.zeros((1, 1, 4, 6), np.float32)
+    masks[0, 0, :2, :3] = 1.0
+    det = {"boxes": np.array([[0, 0, 3, 2]], np.float32), "masks": masks, "scores": np.array([0.9], np.float32)}
+    out = resize_detections(det, (8, 12))
+    assert out["masks"].shape == (1, 1, 8, 12)
+    assert np.array_equal(out["boxes"], np.array([[0, 0, 6, 4]], np.float32))
+    assert (out["masks"][0, 0] > 0.5).sum() == 4 * 6  # the top-left quarter, at twice the size
+    assert resize_detections(det, (4, 6)) is det
+
+
+def test_flatten_metrics_names() -> None:
+    report = {"car": {"sMOTSA": 80.0, "MOTSA": 85.0, "MOTSP": 90.0, "IDS": 2, "HOTA": 70.0},
+              "pedestrian": {"sMOTSA": 60.0, "IDS": 1}, "sequences": {}}
+    flat = flatten_metrics(report)
+    assert flat["val/sMOTSA_car"] == 80.0 and flat["val/IDS_pedestrian"] == 1.0
+    assert flat["val/sMOTSA_mean"] == 70.0 and "val/HOTA_pedestrian" not in flat
+
+
+def test_pretrained_backbone_from_mask_rcnn_and_imagenet_layouts(tmp_path: Path) -> None:
+    source = build_model(TINY)
+    resnet_keys: dict[str, torch.Tensor] = {}
+    for part, module in source.backbone.resnet_parts().items():
+        resnet_keys.update({f"{part}.{k}": v.clone() for k, v in module.state_dict().items()})
+    resnet_keys.update({f"layer4.{k}": v.clone() for k, v in source.roi_heads.box_head.res5.layer4.state_dict().items()})
+    for layout, state in (("maskrcnn", {f"backbone.body.{k}": v for k, v in resnet_keys.items()} | {"rpn.head.x": torch.zeros(1)}),
+                          ("imagenet", resnet_keys | {"fc.weight": torch.zeros(2, 2)})):
+        path = tmp_path / f"{layout}.pth"
+        torch.save({"model": state} if layout == "maskrcnn" else state, path)
+        target = build_model(TINY)
+        copied = load_pretrained_backbone(target, path)
+        assert copied > 20
+        got = target.backbone.resnet_parts()["layer1"].state_dict()
+        for k, v in source.backbone.resnet_parts()["layer1"].state_dict().items():
+            torch.testing.assert_close(got[k], v)
+    with pytest.raises(ValueError, match=r"neither ResNet keys .* first keys: a"):
+        resnet_state_dict({"a": torch.zeros(1)}, "x.pth")
+
+
+def test_datamodule_errors(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match=r"data.init_args.window: expected an integer >= 1"):
+        MotsDataModule(root=str(tmp_path), window=0)
+    dm = MotsDataModule(root=str(tmp_path / "missing"))
+    with pytest.raises(FileNotFoundError, match=r"dataset root .*missing does not exist \(set data.init_args.generate"):
+        dm.setup("fit")
+    with pytest.raises(ValueError, match=r"generate_replay: missing \['seqmap'\]"):
+        MotsDataModule(root=str(tmp_path), generate_replay={"annotations_dir": "x"})
+
+
+def test_compact_detections_round_trip_and_score_filter() -> None:
+    from segtrack.tracking import FrameDetections
+    from segtrack.training.validation import CompactDetections
+
+    rng = np.random.default_rng(0)
+    masks = rng.random((3, 5, 7)) > 0.5
+    dets = FrameDetections(
+        boxes=rng.random((3, 4)).astype(np.float32) * 4, labels=np.array([1, 2, 1]),
+        scores=np.array([0.9, 0.2, 0.6], np.float32), masks=masks, embeddings=rng.random((3, 8)).astype(np.float32),
+    )
+    back = CompactDetections.from_frame(dets, min_score=0.5).expand()
+    assert back.labels.tolist() == [1, 1]
+    assert np.array_equal(back.masks, masks[[0, 2]]) and np.array_equal(back.embeddings, dets.embeddings[[0, 2]])
+    empty = CompactDetections.from_frame(dets, min_score=0.95).expand()
+    assert empty.masks.shape == (0, 5, 7)
+
+
+def test_mask_panels_are_logged_as_images_with_the_track_colour() -> None:
+    from types import SimpleNamespace
+
+    from segtrack.inference.writers import track_color
+    from segtrack.tracking import TrackedObject
+    from segtrack.training.callbacks import MaskPanelLogger
+
+    logged: list[tuple[str, np.ndarray, int]] = []
+    experiment = SimpleNamespace(add_image=lambda tag, img, global_step, dataformats: logged.append((tag, img, global_step)))
+    trainer = SimpleNamespace(sanity_checking=False, is_global_zero=True, global_step=7,
+                              loggers=[SimpleNamespace(experiment=experiment)])
+    mask = np.zeros((20, 30), bool)
+    mask[5:15, 5:20] = True
+    obj = TrackedObject(track_id=3, class_id=1, score=0.9, mask=mask, box=np.array([5, 5, 20, 15], np.float32))
+    module = SimpleNamespace(val_panels=[("0001_000004", np.zeros((20, 30, 3), np.uint8), [obj])])
+    MaskPanelLogger().on_validation_end(trainer, module)
+    assert [(tag, step) for tag, _, step in logged] == [("val/panel_0001_000004", 7)]
+    image = logged[0][1]
+    assert image.shape == (20, 30, 3)
+    inside = image[10, 12].astype(int)  # inside the mask: blended towards the track's colour
+    assert np.argmax(inside) == int(np.argmax(track_color(3))) and inside.max() > 50
+    assert image[19, 29].tolist() == [0, 0, 0]  # far outside the mask and its label: untouched

@@ -1,0 +1,137 @@
+"""Crash safety of training: SIGKILL + ``--ckpt_path last`` resume (exact), and the NaN/inf guard."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from segtrack.synth import generate_procedural
+from segtrack.training.callbacks import NonFiniteLossError, check_finite_losses
+
+REPO = Path(__file__).resolve().parents[1]
+DEMO_CONFIG = REPO / "configs" / "demo.yaml"
+
+# The demo config at the smallest size that still trains the real network end to end.
+TINY = [
+    "--model.init_args.network.base_width", "8",
+    "--model.init_args.network.temporal_hidden", "8",
+    "--model.init_args.network.mask_head_channels", "8",
+    "--model.init_args.network.rpn_pre_nms_top_n_test", "30",
+    "--model.init_args.network.rpn_post_nms_top_n_test", "10",
+    "--model.init_args.network.detections_per_img", "5",
+    "--model.init_args.tracker_config", str(REPO / "configs" / "tracker" / "default.yaml"),
+    "--data.init_args.window", "2",
+    "--data.init_args.num_workers", "0",
+    "--data.init_args.generate_procedural", "null",
+    "--trainer.max_time", "null",
+    "--trainer.check_val_every_n_epoch", "1",
+    "--trainer.limit_val_batches", "1",
+    "--trainer.logger", "false",
+]
+
+
+@pytest.fixture(scope="module")
+def tiny_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    # 2 sequences: one train (6 windows of 2 frames), one val.
+    return generate_procedural(tmp_path_factory.mktemp("data") / "proc", sequences=2, frames=7, height=64, width=96)
+
+
+def _cmd(root: Path, work: Path, run: str, *extra: str) -> list[str]:
+    return [
+        sys.executable, str(REPO / "train.py"), "fit", "--config", str(DEMO_CONFIG), *TINY,
+        "--data.init_args.root", str(root), "--checkpoint_root", str(work / "ckpt"), "--log_root", str(work / "logs"),
+        "--run_name", run, *extra,
+    ]
+
+
+def _env() -> dict[str, str]:
+    return {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
+
+
+def _last(work: Path, run: str) -> dict:
+    return torch.load(work / "ckpt" / run / "last.ckpt", map_location="cpu", weights_only=True)
+
+
+def test_sigkill_then_resume_reaches_the_same_final_step(tiny_root: Path, tmp_path: Path) -> None:
+    common = ["--trainer.max_epochs", "2", "--last_every_n_steps", "1"]
+    full = subprocess.run(_cmd(tiny_root, tmp_path, "full", *common), capture_output=True, text=True, env=_env(),
+                          timeout=600)
+    assert full.returncode == 0, full.stderr[-3000:]
+    reference = _last(tmp_path, "full")
+    total = reference["global_step"]
+    assert total == 12 and reference["epoch"] == 1  # 2 epochs x 6 windows
+
+    proc = subprocess.Popen(_cmd(tiny_root, tmp_path, "killed", *common), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, env=_env())
+    ckpt = tmp_path / "ckpt" / "killed" / "last.ckpt"
+    killed_at = -1
+    deadline = time.monotonic() + 600
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if ckpt.is_file():
+                killed_at = _last(tmp_path, "killed")["global_step"]
+                if killed_at >= 3:
+                    break
+            time.sleep(0.02)
+        assert proc.poll() is None, "the run ended before it could be killed"
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(timeout=60)
+    assert proc.returncode == -signal.SIGKILL
+    at_kill = _last(tmp_path, "killed")  # atomic writes: the file is whole even after SIGKILL
+    assert 3 <= at_kill["global_step"] < total
+
+    resumed = subprocess.run(_cmd(tiny_root, tmp_path, "killed", *common, "--ckpt_path", "last"),
+                             capture_output=True, text=True, env=_env(), timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "Restored all states from the checkpoint" in resumed.stderr + resumed.stdout
+    final = _last(tmp_path, "killed")
+    assert final["global_step"] == total
+    assert final["epoch"] == reference["epoch"]
+    # The optimiser state continued from the checkpoint: Adam counted every step exactly once.
+    adam_steps = {int(s["step"]) for s in final["optimizer_states"][0]["state"].values()}
+    assert adam_steps == {total}
+    # Exact resume: same windows in the same order with the same augmentation, the same RoI
+    # sampling (torch RNG restored): the resumed weights equal the uninterrupted run's.
+    for name, value in reference["state_dict"].items():
+        torch.testing.assert_close(final["state_dict"][name], value, rtol=0, atol=0, msg=name)
+    assert (tmp_path / "ckpt" / "killed" / "config.yaml").is_file()
+
+
+def test_nan_loss_stops_training_and_names_the_loss(tiny_root: Path, tmp_path: Path) -> None:
+    # An absurd learning rate makes the weights overflow after the first update.
+    cmd = _cmd(tiny_root, tmp_path, "nan", "--trainer.max_epochs", "3", "--last_every_n_steps", "1",
+               "--model.init_args.lr", "1e30", "--model.init_args.warmup_steps", "0",
+               "--trainer.gradient_clip_val", "null")
+    result = subprocess.run(cmd, capture_output=True, text=True, env=_env(), timeout=600)
+    assert result.returncode == 1, result.stderr[-3000:]
+    match = re.search(r"non-finite loss '(loss\w*)' \((nan|inf|-inf)\) at step (\d+)", result.stderr)
+    assert match, result.stderr[-3000:]
+    bad_step = int(match.group(3))
+    assert bad_step >= 1
+    ckpt = tmp_path / "ckpt" / "nan" / "last.ckpt"
+    if ckpt.is_file():  # a checkpoint may exist from before the failure, never from its state
+        saved = _last(tmp_path, "nan")
+        assert saved["global_step"] <= bad_step
+        assert saved["global_step"] < 3 * 6
+        weights = [v for v in saved["state_dict"].values() if v.is_floating_point()]
+        assert all(bool(torch.isfinite(v).all()) for v in weights)
+
+
+def test_check_finite_losses_message() -> None:
+    losses = {"loss_objectness": torch.tensor(0.5), "loss_mask": torch.tensor(float("nan"))}
+    with pytest.raises(NonFiniteLossError, match=r"^non-finite loss 'loss_mask' \(nan\) at step 12$"):
+        check_finite_losses(losses, 12)
+    with pytest.raises(NonFiniteLossError, match=r"'loss_box_reg' \(-inf\) at step 0"):
+        check_finite_losses({"loss_box_reg": torch.tensor(float("-inf"))}, 0)
+    check_finite_losses({"loss_mask": torch.tensor(1.0)}, 3)  # finite: no error
