@@ -42,6 +42,7 @@ def test_run_folder_layout(trained: tuple[Path, SegTrackCLI]) -> None:
     run_dir, _ = trained
     names = {p.name for p in run_dir.iterdir()}
     assert "last.ckpt" in names and "config.yaml" in names
+    assert not any(n.startswith("last-v") for n in names), names  # one last.ckpt, no versioned copies
     assert any(n.startswith("best-") and n.endswith(".ckpt") for n in names)  # by val/sMOTSA_mean
     assert "demo.yaml" not in names and "base_width: 8" in (run_dir / "config.yaml").read_text()
 
@@ -52,7 +53,8 @@ def test_load_network_round_trip(trained: tuple[Path, SegTrackCLI]) -> None:
     assert isinstance(cfg, ModelConfig)
     assert cfg == cli.model.model_config
     assert (cfg.base_width, cfg.temporal, cfg.association_source, cfg.pono_stages) == (8, "bilstm", "mask", [1, 2, 3, 4])
-    assert meta["global_step"] == 2 and meta["epoch"] == 0
+    # last.ckpt is refreshed at the end of fit, after the one epoch completed (epoch counter 1).
+    assert meta["global_step"] == 2 and meta["epoch"] == 1
     # The tracker the run validated with travels in the checkpoint, overrides merged per class.
     tracker = meta["tracker_config"]["classes"]
     assert tracker["car"]["score_threshold"] == 0.6 and tracker["car"]["keep_alive"] == 4

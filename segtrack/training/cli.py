@@ -80,6 +80,9 @@ class SegTrackCLI(LightningCLI):
             "checkpoint.save_top_k": 1,
             "checkpoint.filename": "best-epoch{epoch:03d}-step{step:06d}",
             "checkpoint.auto_insert_metric_name": False,
+            # Both checkpoint callbacks refresh the same last.ckpt; with Lightning's version
+            # counter the second writer would create last-v1.ckpt beside it instead.
+            "checkpoint.enable_version_counter": False,
         })
 
     def before_instantiate_classes(self) -> None:
@@ -106,7 +109,8 @@ class SegTrackCLI(LightningCLI):
             # mixing step and epoch triggers in one ModelCheckpoint, and the best-by-metric one
             # must stay on validation epochs.
             extra.append(ModelCheckpoint(dirpath=main.dirpath, save_last=True, save_top_k=0,
-                                         every_n_train_steps=every, monitor=None))
+                                         every_n_train_steps=every, monitor=None,
+                                         enable_version_counter=False))
         trainer_config = {**self._get(self.config_init, "trainer", default={}), **kwargs}
         if trainer_config.get("logger") is not False:
             extra.append(LearningRateMonitor(logging_interval="step"))
