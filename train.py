@@ -14,6 +14,23 @@ from segtrack.training.callbacks import NonFiniteLossError
 from segtrack.training.checkpoint import CheckpointError
 
 
+def _user_error(err: BaseException) -> BaseException | None:
+    """The missing-file / bad-checkpoint error in ``err``'s chain, if any.
+
+    jsonargparse instantiates the model and data module itself and re-raises their errors as
+    ``ValueError("Does not validate against any of the Union subtypes")`` with the original as
+    ``__cause__``; without unwrapping, a missing pretrained file printed a 70-line traceback.
+    """
+    seen: set[int] = set()
+    current: BaseException | None = err
+    while current is not None and id(current) not in seen:
+        if isinstance(current, (CheckpointError, FileNotFoundError)):
+            return current
+        seen.add(id(current))
+        current = current.__cause__ or current.__context__
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     from segtrack.training.cli import SegTrackCLI
 
@@ -22,8 +39,11 @@ def main(argv: list[str] | None = None) -> int:
     except NonFiniteLossError as err:
         print(f"train.py: training stopped: {err}; no checkpoint was written from this state", file=sys.stderr)
         return 1
-    except (CheckpointError, FileNotFoundError) as err:
-        print(f"train.py: error: {err}", file=sys.stderr)
+    except Exception as err:
+        cause = _user_error(err)
+        if cause is None:
+            raise
+        print(f"train.py: error: {cause}", file=sys.stderr)
         return 2
     return 0
 

@@ -49,7 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args._module.run(args) or 0)
-    except (CommandError, FileNotFoundError, FileExistsError, ValueError) as err:
+    # OSError: unreadable/unwritable paths (permissions, a folder where a file is expected) are
+    # user errors too; their messages name the path.
+    except (CommandError, OSError, ValueError) as err:
         print(f"segtrack {args.command}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -290,3 +290,22 @@ def test_index_reads_png_maps(tmp_path: Path) -> None:
     assert index.sequences == ["0000"]
     got = index.annotations("0000")
     assert {(o.frame, o.obj_id, o.rle) for o in got.objects()} == {(o.frame, o.obj_id, o.rle) for o in seq.objects()}
+
+
+def test_seqmap_from_a_pipe_and_a_folder(tmp_path: Path) -> None:
+    # Regression: `--seqmap <(...)` (a FIFO) was "seqmap file not found", and so was a folder.
+    import os
+    import threading
+
+    fifo = tmp_path / "s.fifo"
+    os.mkfifo(fifo)
+    writer = threading.Thread(target=lambda: fifo.write_text("0002 empty 000000 000232\n"), daemon=True)
+    writer.start()
+    try:
+        assert read_seqmap(fifo) == [SeqmapEntry("0002", 0, 232)]
+    finally:
+        writer.join(timeout=5)
+    with pytest.raises(IsADirectoryError, match=r"is a folder; expected a seqmap file"):
+        read_seqmap(tmp_path)
+    with pytest.raises(FileNotFoundError, match=r"nope\.seqmap: seqmap file not found"):
+        read_seqmap(tmp_path / "nope.seqmap")

@@ -104,3 +104,31 @@ def test_stats_readme_facts(
     assert (overall["car"]["masks"], overall["car"]["tracks"]) == car
     assert (overall["pedestrian"]["masks"], overall["pedestrian"]["tracks"]) == ped
     assert overall["total"]["mask_pixels"] <= overall["total"]["box_pixels"]
+
+
+def test_stats_motschallenge_seqmap_uses_file_numbering_like_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # Regression: with --frame-base 1 the seqmap range was taken as 0-based, so a MOTSChallenge
+    # seqmap '1..3' rejected frame 1 ("outside the sequence's frames 2..4") while `segtrack eval`
+    # accepted the same files.
+    car = np.zeros((H, W), np.uint8)
+    car[0:2, 0:3] = 1
+    write_mots_txt(tmp_path / "0005.txt", [_obj(0, 1001, CAR, car), _obj(2, 1001, CAR, car)], frame_base=1)
+    assert (tmp_path / "0005.txt").read_text().split("\n")[0].startswith("1 1001 ")
+    write_seqmap(tmp_path / "s.seqmap", [SeqmapEntry("0005", 1, 3)])
+    argv = ["--annotations", str(tmp_path), "--seqmap", str(tmp_path / "s.seqmap"), "--frame-base", "1"]
+    stats = _run_json(capsys, *argv)
+    assert stats["all"]["frames"] == 3 and stats["all"]["car"]["masks"] == 2
+    # Without a seqmap: frames up to the last annotated one (file frame 3 -> 3 frames).
+    assert _run_json(capsys, "--annotations", str(tmp_path), "--frame-base", "1")["all"]["frames"] == 3
+    # The evaluator reads the same seqmap the same way.
+    assert main(["eval", "--gt", str(tmp_path), "--results", str(tmp_path), "--seqmap", str(tmp_path / "s.seqmap"),
+                 "--frame-base", "1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["car"]["TP"] == 2
+    # An annotation beyond the seqmap's last frame is named in file numbering.
+    write_seqmap(tmp_path / "short.seqmap", [SeqmapEntry("0005", 1, 2)])
+    assert main(["stats", "--annotations", str(tmp_path), "--seqmap", str(tmp_path / "short.seqmap"), "--frame-base", "1"]) == 2
+    assert "frame 3 is outside the sequence's frames 1..2" in capsys.readouterr().err
+    # A 1-based seqmap cannot start at frame 0.
+    write_seqmap(tmp_path / "zero.seqmap", [SeqmapEntry("0005", 0, 2)])
+    assert main(["stats", "--annotations", str(tmp_path), "--seqmap", str(tmp_path / "zero.seqmap"), "--frame-base", "1"]) == 2
+    assert "starts at frame 0" in capsys.readouterr().err

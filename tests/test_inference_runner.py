@@ -358,10 +358,21 @@ def test_cli_bad_options(tmp_path: Path, tiny_checkpoint: Path, capsys: pytest.C
     seq = write_square_folder(tmp_path / "seq", range(2))
     base = ["track", "--checkpoint", str(tiny_checkpoint), "--source", str(seq), "--out", str(tmp_path / "out")]
     assert main([*base, "--window", "4", "--keep", "5"]) == 2
-    assert "keep must be between 1 and the window length 4" in capsys.readouterr().err
+    assert "--keep 5 must be at most the window length 4 (--window)" in capsys.readouterr().err
     assert main([*base, "--device", "tpu"]) == 2
     assert "--device: expected cpu, cuda or cuda:N" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main([*base, "--max-frames", "0"])
     assert "expected a positive integer" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_keep_longer_than_window_names_the_arguments(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # Regression: the error said "keep must be between 1 and the window length 8" without naming
+    # --keep/--window. Checked before the checkpoint is read, and nothing is written.
+    argv = ["track", "--checkpoint", str(tmp_path / "none.ckpt"), "--source", str(tmp_path), "--out", str(tmp_path / "out")]
+    assert main(argv + ["--keep", "9"]) == 2
+    assert "--keep 9 must be at most the window length 8 (--window)" in capsys.readouterr().err
+    assert main(argv + ["--keep", "5", "--window", "4"]) == 2
+    assert "--keep 5 must be at most the window length 4" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()

@@ -174,3 +174,12 @@ def test_empty_folder_raises(tmp_path: Path) -> None:
     (tmp_path / "empty").mkdir()
     with pytest.raises(SourceError, match="no image files"):
         open_sources(tmp_path / "empty")
+
+
+def test_annotations_only_dataset_root_names_the_image_layout(tmp_path: Path) -> None:
+    # Regression: a dataset root without image_02/ (like ../shared/data/kitti_mots) was reported
+    # as "the folder holds no image files", which does not say where images were expected.
+    (tmp_path / "kitti" / "instances_txt").mkdir(parents=True)
+    (tmp_path / "kitti" / "instances_txt" / "0000.txt").write_text("")
+    with pytest.raises(SourceError, match=r"dataset root without images; expected the KITTI layout .*image_02/<seq>/<frame:06d>\.png"):
+        open_sources(tmp_path / "kitti")

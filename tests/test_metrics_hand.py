@@ -135,3 +135,21 @@ def test_in_memory_overlap_raises():
     gt = [obj(0, 1001, box(0, 4))]
     with pytest.raises(MotsFormatError, match="overlap"):
         score(gt, [obj(0, 5, box(0, 4)), obj(0, 6, box(3, 6))], 1)
+
+
+def test_cli_rejects_bad_workers_and_a_folder_as_output(tmp_path, capsys):
+    # Regression: --workers 0 / -3 were accepted silently (run as 1 process), and --output naming
+    # an existing folder crashed with a traceback after the scoring.
+    gt = [obj(0, 1001, box(0, 4))]
+    args = _write(tmp_path, gt, [obj(0, 5, box(0, 4))])
+    for bad in ("0", "-3"):
+        with pytest.raises(SystemExit) as exc:
+            main(args + ["--workers", bad])
+        assert exc.value.code == 2
+        assert "--workers" in capsys.readouterr().err
+    out_dir = tmp_path / "report_dir"
+    out_dir.mkdir()
+    assert main(args + ["--output", str(out_dir)]) == 2
+    err = capsys.readouterr().err
+    assert str(out_dir) in err and "is a folder" in err
+    assert list(out_dir.iterdir()) == [] and not list(tmp_path.glob(".report_dir.*"))

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from segtrack.data import MotsSequence, read_mots_txt
+from segtrack.metrics import evaluate
 from segtrack.tracking import TrackerConfig
 
 BENCH = Path(__file__).resolve().parents[1] / "bench" / "oracle_tracking.py"
@@ -31,7 +32,6 @@ def gt_0014(kitti_mots_dir: Path) -> MotsSequence:
 
 
 def _score(bench, gt: MotsSequence, noise, config: TrackerConfig, seed: int = 3) -> dict:
-    evaluate = pytest.importorskip("segtrack.metrics").evaluate
     frames = bench.make_oracle_detections(gt, FRAMES, noise, seed=seed)
     height, width = gt.image_size
     result, seconds = bench.run_tracker(config, gt.name, frames, height, width)

@@ -112,3 +112,13 @@ def test_pickled_objects_are_refused(tmp_path: Path) -> None:
     torch.save({"state_dict": {}, "hyper_parameters": {"model_config": {}}, "extra": argparse.Namespace(a=1)}, path)
     with pytest.raises(CheckpointError, match=r"pickled\.ckpt: not a segtrack checkpoint \(torch\.load\(weights_only=True\)"):
         load_network(path)
+
+
+def test_torchscript_file_is_named_as_such(tmp_path: Path) -> None:
+    # Regression: passing an exported model.pt to infer.py gave torch's long weights_only message.
+    path = tmp_path / "model.pt"
+    torch.jit.save(torch.jit.script(torch.nn.Linear(2, 2)), str(path), _extra_files={"meta.json": "{}"})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no torch.load "looks like a TorchScript archive" warning either
+        with pytest.raises(CheckpointError, match=r"model\.pt: this is a TorchScript file .*run_exported"):
+            read_checkpoint(path)

@@ -173,3 +173,29 @@ def test_mask_panels_are_logged_as_images_with_the_track_colour() -> None:
     inside = image[10, 12].astype(int)  # inside the mask: blended towards the track's colour
     assert np.argmax(inside) == int(np.argmax(track_color(3))) and inside.max() > 50
     assert image[19, 29].tolist() == [0, 0, 0]  # far outside the mask and its label: untouched
+
+
+def test_train_py_missing_pretrained_file_is_a_one_line_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # Regression: jsonargparse wraps the model's FileNotFoundError in "Does not validate against
+    # any of the Union subtypes", so train.py printed a 70-line traceback and exited 1.
+    import importlib.util
+
+    from segtrack.synth import generate_procedural
+
+    repo = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("segtrack_train_entry", repo / "train.py")
+    train = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(train)
+    root = generate_procedural(tmp_path / "proc", sequences=2, frames=2, height=64, width=96)
+    missing = tmp_path / "resnet.pth"
+    code = train.main([
+        "fit", "--config", str(repo / "configs" / "demo.yaml"),
+        "--data.init_args.root", str(root), "--data.init_args.generate_procedural", "null",
+        "--model.init_args.pretrained_backbone", str(missing),
+        "--trainer.logger", "false", "--checkpoint_root", str(tmp_path / "ckpt"),
+    ])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert f"train.py: error: model.init_args.pretrained_backbone: {missing} not found" in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "ckpt").exists() or not any((tmp_path / "ckpt").rglob("*.ckpt"))

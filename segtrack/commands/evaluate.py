@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from segtrack.metrics import EVAL_CLASSES, IOU_RULES, evaluate_dirs, format_table, to_json
+from segtrack.utils.argtypes import positive_int
 from segtrack.utils.atomic import atomic_write_text
 
 
@@ -21,7 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--allow-missing", action="store_true", help="score a missing results file as empty results")
     parser.add_argument("--frame-base", type=int, choices=(0, 1), default=0,
                         help="first frame number in the files: 0 for KITTI MOTS, 1 for MOTSChallenge")
-    parser.add_argument("--workers", type=int, default=None,
+    parser.add_argument("--workers", type=positive_int, default=None,
                         help="processes over sequences (default: 2 when the input is large and a second core is idle, else 1)")
 
 

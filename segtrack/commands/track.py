@@ -53,7 +53,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from segtrack.inference import track_source
+    from segtrack.inference.runner import DEFAULT_WINDOW
 
+    window = DEFAULT_WINDOW if args.window is None else args.window
+    if args.keep is not None and args.keep > window:
+        # Checked here so the message names the arguments (the scheduler only knows "keep").
+        raise CommandError(f"--keep {args.keep} must be at most the window length {window} (--window)")
     device = str(args.device)
     if not (device == "cpu" or device == "cuda" or (device.startswith("cuda:") and device[5:].isdigit())):
         raise CommandError(f"--device: expected cpu, cuda or cuda:N, got {device!r}")

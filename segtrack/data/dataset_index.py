@@ -58,8 +58,9 @@ class MotsDatasetIndex:
     """Sequences, frame ranges, image paths and (cached, validated) annotations of one dataset.
 
     ``root`` is a dataset root or a folder of ``<seq>.txt``; ``seqmap`` is a seqmap file, a list
-    of :class:`SeqmapEntry`, or ``None``. Annotations are parsed and validated (including that
-    every annotated frame lies in the sequence's frame range) the first time
+    of :class:`SeqmapEntry` (frames numbered as in the files, i.e. from ``frame_base``), or ``None``.
+    Frame ranges and annotations are 0-based inside the index. Annotations are parsed and
+    validated (including that every annotated frame lies in the sequence's frame range) the first time
     :meth:`annotations` asks for a sequence, then kept. Raises :class:`DatasetLayoutError` when
     ``root`` is missing, holds neither annotations nor images, or lacks a seqmap sequence.
     """
@@ -95,7 +96,15 @@ class MotsDatasetIndex:
         self._image_frames: dict[str, list[int]] = {}
         self.infos: dict[str, SequenceInfo] = {}
         names = [e.name for e in entries] if entries is not None else self._found_sequences()
-        ranges = {e.name: (e.first_frame, e.last_frame) for e in entries or []}
+        # Seqmap lines use the files' own numbering (1-based for MOTSChallenge, as `segtrack eval`
+        # reads them: length = last + 1 - frame_base); the index works 0-based.
+        ranges = {e.name: (e.first_frame - frame_base, e.last_frame - frame_base) for e in entries or []}
+        for e in entries or []:
+            if e.first_frame < frame_base:
+                raise DatasetLayoutError(
+                    f"{self.seqmap_path or 'seqmap'}: sequence {e.name} starts at frame {e.first_frame}, "
+                    f"below the first frame number {frame_base} (frame_base={frame_base})"
+                )
         for name in names:
             self.infos[name] = self._make_info(name, ranges.get(name))
 

@@ -24,7 +24,11 @@ class SeqmapEntry:
 def read_seqmap(path: str | os.PathLike) -> list[SeqmapEntry]:
     """Read a seqmap; order is kept. Errors name the file and line."""
     path = Path(path)
-    if not path.is_file():
+    # exists()/is_dir() rather than is_file(): a pipe such as `--seqmap <(grep 0002 val.seqmap)`
+    # is readable, and a folder deserves its own message rather than "not found".
+    if path.is_dir():
+        raise IsADirectoryError(f"{path}: is a folder; expected a seqmap file ('<seq> empty <first> <last>' per line)")
+    if not path.exists():
         raise FileNotFoundError(f"{path}: seqmap file not found")
     entries: list[SeqmapEntry] = []
     seen: set[str] = set()

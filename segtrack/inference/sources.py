@@ -291,6 +291,13 @@ def open_sources(
         return _dataset_sources(path, image_root, seqmap, max_frames)
     if seqmap is not None:
         raise SourceError(f"--seqmap applies to a dataset root, but {path} has no image_02/ folder")
+    if (path / "instances_txt").is_dir() or (path / "seqmaps").is_dir():
+        # An annotations-only dataset (e.g. ../shared/data/kitti_mots): say what is missing rather
+        # than treating it as an empty image folder.
+        raise SourceError(
+            f"{path}: a dataset root without images; expected the KITTI layout "
+            f"{path / 'image_02'}/<seq>/<frame:06d>.png (render frames with `segtrack synth replay`)"
+        )
     return [ImageFolderSource(path, max_frames=max_frames)]
 
 

@@ -10,6 +10,7 @@ reads it: loading a checkpoint never runs pickled code.
 from __future__ import annotations
 
 import os
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +39,13 @@ def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: checkpoint file not found")
+    if _is_torchscript_archive(path):
+        # torch.load would only say weights_only cannot read TorchScript; name the likely mix-up.
+        raise CheckpointError(
+            f"{path}: this is a TorchScript file (e.g. from `segtrack export`), not a training checkpoint; "
+            "pass the .ckpt written by `python train.py fit`, or run the exported file with "
+            "`python -m segtrack.deploy.run_exported --model FILE`"
+        )
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as err:  # torch raises pickle/zip/runtime errors of many kinds
@@ -53,6 +61,18 @@ def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
         raise CheckpointError(f"{path}: not a segtrack checkpoint (hyper_parameters has no plain-dict "
                               f"'{MODEL_CONFIG_KEY}'; was it written by segtrack.training.SegTrackModule?)")
     return ckpt
+
+
+def _is_torchscript_archive(path: Path) -> bool:
+    """True for a ``torch.jit.save`` zip (it holds ``<archive>/constants.pkl`` and code, a checkpoint does not)."""
+    try:
+        if not zipfile.is_zipfile(path):
+            return False
+        with zipfile.ZipFile(path) as archive:
+            names = archive.namelist()
+    except (OSError, zipfile.BadZipFile):
+        return False
+    return any(n.endswith("/constants.pkl") for n in names) and any("/code/" in n for n in names)
 
 
 def network_state_dict(state_dict: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:

@@ -21,4 +21,10 @@ def image_size(text: str) -> tuple[int, int]:
     parts = text.lower().split("x")
     if len(parts) != 2:
         raise argparse.ArgumentTypeError(f"expected HEIGHTxWIDTH (e.g. 192x320), got {text!r}")
-    return (positive_int(parts[0]), positive_int(parts[1]))
+    try:
+        return (positive_int(parts[0]), positive_int(parts[1]))
+    except argparse.ArgumentTypeError:
+        # Quote the whole value: "got ''" for '192x' does not say which part was wrong.
+        raise argparse.ArgumentTypeError(
+            f"expected HEIGHTxWIDTH with positive integers (e.g. 192x320), got {text!r}"
+        ) from None
