@@ -2,8 +2,13 @@
 # model (Table 3 cfg9: ResNet+PONO in every stage, Bi-ConvLSTM w=0.8, association vectors from
 # the mask) shrunk to train from scratch on 2 CPU cores within minutes:
 # ResNet-18 at 1/4 width with GroupNorm (no pretrained weights, batches of one window), 96x192
-# frames, windows of 4 frames, small anchors. `trainer.max_time` caps the training wall time so
-# the whole demo stays within 15 minutes on a slow machine.
+# frames, windows of 4 frames. The FPN layout replaces Track R-CNN's C4 one here: at 96x192 conv4
+# is a 6x12 map (pedestrians, 7-15 px wide, are narrower than a cell) and C4 runs conv5 on every
+# RoI, so FPN both trains faster per step on this CPU (5.6 vs 3.7 steps/s, one thread, equal head
+# sizes; 4.1 with the larger heads below) and
+# detects better (car sMOTSA 48.6 vs -25.3 after 1000 vs 700 steps in 3.5-4 min proxy runs).
+# Cosine decay over `trainer.max_steps`; `trainer.max_time` caps the training wall time so the
+# whole demo stays within 15 minutes on a slow machine (the schedule is then cut short).
 #
 #   python train.py fit --config configs/demo.yaml
 seed_everything: 0
@@ -11,8 +16,9 @@ run_name: demo
 trainer:
   accelerator: cpu
   devices: 1
-  max_epochs: 12
-  max_time: "00:00:09:00"      # DD:HH:MM:SS; stops earlier on a slow machine
+  max_epochs: 100              # max_steps ends the run first
+  max_steps: 2000              # the cosine schedule's length (one thread: ~1650 steps fit in max_time)
+  max_time: "00:00:10:30"      # DD:HH:MM:SS; stops earlier on a slow machine
   check_val_every_n_epoch: 4
   num_sanity_val_steps: 0
   log_every_n_steps: 10
@@ -22,7 +28,7 @@ trainer:
 checkpoint:
   monitor: val/sMOTSA_mean
   mode: max
-last_every_n_steps: 100
+last_every_n_steps: 250   # last.ckpt for resuming (41 MB each: not too often)
 model:
   class_path: segtrack.training.SegTrackModule
   init_args:
@@ -31,23 +37,24 @@ model:
       base_width: 16
       norm: group
       pono_stages: [1, 2, 3, 4]
-      layout: c4
+      layout: fpn
+      fpn_channels: 32
       temporal: bilstm
       temporal_layers: 1
       temporal_hidden: 16
       temporal_weight: 0.8
       association_source: mask
       embedding_dim: 128
-      anchor_sizes: [8, 16, 32, 64]
-      anchor_ratios: [0.5, 1.0, 2.0]
+      anchor_sizes: [8, 16, 32, 64, 128]   # one per FPN level (P2..P6)
+      anchor_ratios: [0.4, 1.0, 2.5]       # h/w: cars 0.4-0.5, pedestrians 2.4-2.8 (procedural sprites)
       rpn_batch_size_per_image: 64
       rpn_pre_nms_top_n_train: 300
       rpn_post_nms_top_n_train: 100
       rpn_pre_nms_top_n_test: 150
       rpn_post_nms_top_n_test: 50
-      box_batch_size_per_image: 16   # the RoI heads dominate the step time on a CPU
+      box_batch_size_per_image: 64   # the FPN box head is cheap (C4 ran conv5 per RoI)
       box_positive_fraction: 0.5
-      mask_head_channels: 16
+      mask_head_channels: 32
       detections_per_img: 20
     loss_weights:
       loss_objectness: 1.0
@@ -58,15 +65,15 @@ model:
       loss_association: 1.0
     optimizer: adam
     lr: 1.0e-3
-    lr_schedule: constant
+    lr_schedule: cosine
     warmup_steps: 50
     tracker_config: configs/tracker/default.yaml
-    # Score thresholds picked on the procedural val split with a trained demo checkpoint
-    # (like Track R-CNN's per-class values tuned on KITTI MOTS val): a briefly trained network
+    # Score thresholds picked on the procedural *train* sequences (never on val) with a demo
+    # checkpoint (sweep 0.5..0.99: 0.97 was best for both classes): a briefly trained network
     # scores many false positives highly, so the thresholds sit high.
     tracker_overrides:
       classes:
-        car: {score_threshold: 0.95, max_embedding_distance: 1.0, keep_alive: 4}
+        car: {score_threshold: 0.97, max_embedding_distance: 1.0, keep_alive: 4}
         pedestrian: {score_threshold: 0.97, max_embedding_distance: 1.0, keep_alive: 6}
     num_val_panels: 4
 data:

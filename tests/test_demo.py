@@ -65,3 +65,11 @@ def test_demo_refuses_an_existing_folder(demo_out: tuple[Path, subprocess.Comple
     assert result.returncode == 2
     assert "exists; pass --overwrite" in result.stderr
     assert (out / "metrics.json").read_text() == before
+
+
+def test_demo_refuses_a_bad_thread_count(tmp_path: Path) -> None:
+    out = tmp_path / "never"
+    result = _demo("--out", str(out), "--fast", "--threads", "0")
+    assert result.returncode == 2
+    assert "--threads: expected an integer >= 1, got 0" in result.stderr
+    assert not out.exists()

@@ -11,6 +11,7 @@
 
 ``OUT`` is built in a temporary sibling and appears only when every step succeeded. ``--fast``
 runs a tiny version (a few frames, a few steps) that checks the pipeline in about a minute.
+``--threads`` sets torch's intra-op threads (default 1: see ``run``).
 """
 
 from __future__ import annotations
@@ -57,6 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"training config (default {DEFAULT_CONFIG.relative_to(REPO_ROOT)})")
     parser.add_argument("--max-minutes", type=float, default=None, metavar="MIN",
                         help="cap the training wall time (default: the config's trainer.max_time)")
+    parser.add_argument("--threads", type=int, default=1, metavar="N",
+                        help="torch intra-op threads for training and tracking (default 1; the data "
+                             "loader worker uses another core)")
 
 
 def _train(config: Path, tmp: Path, extra: list[str]) -> Any:
@@ -113,6 +117,15 @@ def run(args: argparse.Namespace) -> int:
         seconds = int(args.max_minutes * 60)
         extra += ["--trainer.max_time", f"00:{seconds // 3600:02d}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"]
 
+    if args.threads < 1:
+        raise CommandError(f"--threads: expected an integer >= 1, got {args.threads}")
+    import torch
+
+    # One intra-op thread by default: on 2 cores the data loader worker takes the other one, and
+    # two OpenMP threads sharing a core with any other load collapse (0.5 against 3.7 steps/s with
+    # one thread, C4 config, 2-core machine under load). On an idle machine two threads are ~25%
+    # faster (5.3 against 4.1 steps/s, FPN demo config): pass --threads 2 there.
+    torch.set_num_threads(args.threads)
     started = time.perf_counter()
     timings: dict[str, float] = {}
     with atomic_directory(out, overwrite=args.overwrite) as tmp:
