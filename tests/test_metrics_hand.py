@@ -153,3 +153,16 @@ def test_cli_rejects_bad_workers_and_a_folder_as_output(tmp_path, capsys):
     err = capsys.readouterr().err
     assert str(out_dir) in err and "is a folder" in err
     assert list(out_dir.iterdir()) == [] and not list(tmp_path.glob(".report_dir.*"))
+
+
+def test_cli_names_a_file_given_as_the_results_folder(tmp_path, capsys):
+    # Regression: a results *file* passed as --results was reported as "results folder not found".
+    gt = [obj(0, 1001, box(0, 4))]
+    args = _write(tmp_path, gt, [obj(0, 5, box(0, 4))])
+    results_file = str(tmp_path / "res" / "s.txt")
+    args[args.index("--results") + 1] = results_file
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert results_file in err and "is a file; expected the results folder" in err
+    args[args.index("--results") + 1] = str(tmp_path / "nowhere")
+    assert main(args) == 2 and "results folder not found" in capsys.readouterr().err

@@ -193,10 +193,11 @@ def evaluate_dirs(
     check_iou_rule(iou_rule)
     class_map = _class_map(classes)
     gt_dir, results_dir = Path(gt_dir), Path(results_dir)
-    if not gt_dir.is_dir():
-        raise DatasetLayoutError(f"{gt_dir}: ground-truth folder not found")
-    if not results_dir.is_dir():
-        raise DatasetLayoutError(f"{results_dir}: results folder not found")
+    for folder, role in ((gt_dir, "ground-truth"), (results_dir, "results")):
+        if folder.is_file():
+            raise DatasetLayoutError(f"{folder}: is a file; expected the {role} folder of <seq>.txt files")
+        if not folder.is_dir():
+            raise DatasetLayoutError(f"{folder}: {role} folder not found")
     entries = read_seqmap(seqmap_path)
     tasks = []
     for e in entries:
