@@ -15,6 +15,7 @@ from segtrack.data import read_mots_txt
 from segtrack.data.png_format import read_instance_png
 from segtrack.inference import default_keep, inference_size, track_source
 from segtrack.tracking import TrackerConfig
+from video_helpers import corrupt_mjpeg_frames
 
 REPO = Path(__file__).resolve().parents[1]
 H, W = 60, 90  # synthetic frames
@@ -50,13 +51,6 @@ def write_square_folder(folder: Path, frames: range) -> Path:
         assert cv2.imwrite(str(folder / f"{i:06d}.png"), square_frame_bgr(i))
     return folder
 
-
-def corrupt_mjpeg_frames(path: Path, frames: list[int]) -> None:
-    data = bytearray(path.read_bytes())
-    starts = [i for i in range(len(data) - 1) if data[i] == 0xFF and data[i + 1] == 0xD8]
-    for f in frames:
-        data[starts[f] : starts[f] + 200] = bytes(200)
-    path.write_bytes(bytes(data))
 
 
 class FakeConfig:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from segtrack.inference.sources import ImageFolderSource, SourceError, VideoSource, open_sources
+from video_helpers import corrupt_mjpeg_frames
 
 
 def frame_value(i: int) -> int:
@@ -26,14 +27,6 @@ def write_video(path: Path, n: int, fourcc: str = "MJPG", size: tuple[int, int] 
     writer.release()
     return path
 
-
-def corrupt_mjpeg_frames(path: Path, frames: list[int]) -> None:
-    """Zero the start of the JPEG data of the given frames (the decoder then rejects them)."""
-    data = bytearray(path.read_bytes())
-    starts = [i for i in range(len(data) - 1) if data[i] == 0xFF and data[i + 1] == 0xD8]
-    for f in frames:
-        data[starts[f] : starts[f] + 200] = bytes(200)
-    path.write_bytes(bytes(data))
 
 
 def write_images(folder: Path, names: list[str], size: tuple[int, int] = (24, 32)) -> None:

@@ -15,7 +15,7 @@ import argparse
 import sys
 
 from segtrack.cli import CommandError
-from segtrack.utils.argtypes import positive_int
+from segtrack.utils.argtypes import checked_device, positive_int
 
 
 
@@ -37,9 +37,7 @@ def run(args: argparse.Namespace) -> int:
 
     if (args.height is None) != (args.width is None):
         raise CommandError("--height and --width must be given together (or neither, for any input size)")
-    device = str(args.device)
-    if not (device == "cpu" or device == "cuda" or (device.startswith("cuda:") and device[5:].isdigit())):
-        raise CommandError(f"--device: expected cpu, cuda or cuda:N, got {device!r}")
+    device = checked_device(args.device)
     try:
         report = export_checkpoint(
             args.checkpoint,

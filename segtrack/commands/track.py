@@ -11,7 +11,7 @@ import argparse
 import sys
 
 from segtrack.cli import CommandError
-from segtrack.utils.argtypes import image_size, positive_int
+from segtrack.utils.argtypes import checked_device, image_size, positive_int
 
 
 
@@ -59,9 +59,7 @@ def run(args: argparse.Namespace) -> int:
     if args.keep is not None and args.keep > window:
         # Checked here so the message names the arguments (the scheduler only knows "keep").
         raise CommandError(f"--keep {args.keep} must be at most the window length {window} (--window)")
-    device = str(args.device)
-    if not (device == "cpu" or device == "cuda" or (device.startswith("cuda:") and device[5:].isdigit())):
-        raise CommandError(f"--device: expected cpu, cuda or cuda:N, got {device!r}")
+    device = checked_device(args.device)
     try:
         summary = track_source(
             args.checkpoint,

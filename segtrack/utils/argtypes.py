@@ -28,3 +28,15 @@ def image_size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(
             f"expected HEIGHTxWIDTH with positive integers (e.g. 192x320), got {text!r}"
         ) from None
+
+
+def checked_device(text: str) -> str:
+    """``cpu``, ``cuda`` or ``cuda:N``; a ``ValueError`` naming ``--device`` otherwise.
+
+    A plain check rather than an argparse type, so that the CLI reports it as a command error
+    (exit status 2 from ``main``) after the other arguments parsed.
+    """
+    device = str(text)
+    if not (device in ("cpu", "cuda") or (device.startswith("cuda:") and device[5:].isdigit())):
+        raise ValueError(f"--device: expected cpu, cuda or cuda:N, got {device!r}")
+    return device
