@@ -44,7 +44,8 @@ def window_targets(num_frames=T, shift=4):
 )
 def test_training_step_returns_every_loss_and_gradients_reach_all_stages(overrides):
     torch.manual_seed(0)
-    model = build_model(TINY.replace(**overrides)).train()
+    # a margin far above the random-init embedding distances: every valid triplet gives a loss > 0
+    model = build_model(TINY.replace(triplet_margin=50.0, **overrides)).train()
     images = torch.rand(T, 3, H, W)
     losses, detections = model(images, window_targets())
     assert detections == []
@@ -60,6 +61,27 @@ def test_training_step_returns_every_loss_and_gradients_reach_all_stages(overrid
     assert grad_norm(model.temporal) > 0
     assert grad_norm(model.roi_heads.association_head) > 0
     assert grad_norm(model.roi_heads.mask_head) > 0 and grad_norm(model.rpn.head) > 0
+
+
+def test_mask_rois_per_image_caps_what_the_mask_head_sees():
+    seen = []
+
+    def count(module, inputs, output):
+        seen.append(inputs[0].shape[0])
+
+    for cap, expect_at_most in ((0, None), (2, 2 * T)):
+        torch.manual_seed(0)
+        model = build_model(TINY.replace(layout="fpn", mask_rois_per_image=cap)).train()
+        handle = model.roi_heads.mask_head.register_forward_hook(count)
+        losses, _ = model(torch.rand(T, 3, H, W), window_targets())
+        handle.remove()
+        assert torch.isfinite(losses["loss_mask"])
+        if expect_at_most is None:
+            uncapped = seen[-1]
+        else:
+            assert seen[-1] == expect_at_most < uncapped  # 2 per frame, fewer than all positives
+    with pytest.raises(ValueError, match="mask_rois_per_image"):
+        TINY.replace(mask_rois_per_image=-1)
 
 
 def test_eval_returns_documented_shapes_at_input_size():

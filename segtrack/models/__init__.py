@@ -17,13 +17,13 @@ from __future__ import annotations
 from torch import nn
 from torchvision.models.detection.anchor_utils import AnchorGenerator
 from torchvision.models.detection.rpn import RPNHead
-from torchvision.ops import MultiScaleRoIAlign
 
 from segtrack.models.association import AssociationHead, batch_hard_triplet_loss, mask_weighted_pool
 from segtrack.models.backbone import C4Backbone, FPNBackbone, Res5Head
 from segtrack.models.config import TABLE3_CONFIGS, ModelConfig
 from segtrack.models.pono import PONO, moment_shortcut, pono
 from segtrack.models.resnet import ResNet
+from segtrack.models.roi_align import PyramidRoIAlign, mask_loss, paste_masks, project_masks
 from segtrack.models.roi_heads import (
     C4BoxHead,
     C4MaskHead,
@@ -76,7 +76,7 @@ def build_model(cfg: ModelConfig) -> SegTrackNet:
         backbone: nn.Module = C4Backbone(resnet)
         channels = backbone.out_channels
         anchors = AnchorGenerator((tuple(int(s) for s in cfg.anchor_sizes),), (ratios,))
-        box_roi_pool = MultiScaleRoIAlign(["0"], 14, 2)
+        box_roi_pool = PyramidRoIAlign(["0"], backbone.strides, 14, 2)
         box_head: nn.Module = C4BoxHead(Res5Head(resnet))
         mask_roi_pool = None
         mask_head: nn.Module = C4MaskHead(box_head.out_features, cfg.mask_head_channels)
@@ -86,9 +86,9 @@ def build_model(cfg: ModelConfig) -> SegTrackNet:
         channels = backbone.out_channels
         anchors = AnchorGenerator(tuple((int(s),) for s in cfg.anchor_sizes), (ratios,) * len(cfg.anchor_sizes))
         levels = ["0", "1", "2", "3"]
-        box_roi_pool = MultiScaleRoIAlign(levels, 7, 2)
+        box_roi_pool = PyramidRoIAlign(levels, backbone.strides[:4], 7, 2)
         box_head = FPNBoxHead(channels, 7, 1024)
-        mask_roi_pool = MultiScaleRoIAlign(levels, 14, 2)
+        mask_roi_pool = PyramidRoIAlign(levels, backbone.strides[:4], 14, 2)
         mask_head = FPNMaskHead(channels, cfg.mask_head_channels)
         relu_after_temporal = False  # FPN outputs are signed
     temporal = build_temporal(
@@ -125,6 +125,7 @@ def build_model(cfg: ModelConfig) -> SegTrackNet:
         detections_per_img=cfg.detections_per_img,
         ignore_overlap=cfg.ignore_overlap,
         triplet_margin=cfg.triplet_margin,
+        mask_rois_per_image=cfg.mask_rois_per_image,
     )
     transform = SegTrackTransform(cfg.min_size or 0, cfg.max_size or 0, cfg.size_divisible)
     model = SegTrackNet(
@@ -154,6 +155,7 @@ __all__ = [
     "ModelConfig",
     "NoTemporal",
     "PONO",
+    "PyramidRoIAlign",
     "ResNet",
     "SegTrackNet",
     "SegTrackTransform",
@@ -166,6 +168,9 @@ __all__ = [
     "build_temporal",
     "ignore_fraction",
     "mask_weighted_pool",
+    "mask_loss",
     "moment_shortcut",
+    "paste_masks",
     "pono",
+    "project_masks",
 ]

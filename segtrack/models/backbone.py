@@ -34,6 +34,7 @@ class C4Backbone(nn.Module):
         )
         self.out_channels: int = resnet.out_channels[2]
         self.level_names: List[str] = ["0"]
+        self.strides: List[int] = [16]  # input pixels per feature cell, per level
 
     def forward(self, x: Tensor) -> Dict[str, Tensor]:
         b = self.body
@@ -69,6 +70,7 @@ class FPNBackbone(nn.Module):
         self.fpn = FeaturePyramidNetwork(resnet.out_channels, out_channels, extra_blocks=LastLevelMaxPool())
         self.out_channels: int = out_channels
         self.level_names: List[str] = ["0", "1", "2", "3", "pool"]
+        self.strides: List[int] = [4, 8, 16, 32, 64]  # input pixels per feature cell, per level
 
     def forward(self, x: Tensor) -> Dict[str, Tensor]:
         c = self.body(x)

@@ -74,6 +74,9 @@ class ModelConfig:
     box_batch_size_per_image: int = 64  # Track R-CNN samples 64 RoIs per image
     box_positive_fraction: float = 0.25
     mask_head_channels: int = 256
+    # At most this many foreground RoIs per frame (a random subset) train the mask and association
+    # heads; 0 = all of them (Mask R-CNN). On a CPU the mask branch's cost grows with the positives.
+    mask_rois_per_image: int = 0
     box_score_thresh: float = 0.05
     box_nms_thresh: float = 0.5
     detections_per_img: int = 100
@@ -127,6 +130,8 @@ class ModelConfig:
             )
         if (self.min_size is None) != (self.max_size is None):
             raise ValueError("ModelConfig.min_size and max_size must both be set or both be None")
+        if self.mask_rois_per_image < 0:
+            raise ValueError(f"ModelConfig.mask_rois_per_image = {self.mask_rois_per_image}; expected >= 0 (0 = all)")
         if not 0.0 < self.ignore_overlap <= 1.0:
             raise ValueError(f"ModelConfig.ignore_overlap = {self.ignore_overlap}; expected a fraction in (0, 1]")
 

@@ -12,9 +12,11 @@ association head and shares conv5 between the box and mask branches in the C4 la
 Box regression is class-agnostic (Track R-CNN): one 4-vector per RoI, repeated per class so
 torchvision's loss and post-processing apply unchanged (every class decodes the same box).
 
-In training, sampled RoIs labelled background whose box lies mostly (> `ignore_overlap`) inside
-the frame's ignore mask become "don't care" (never sampled). Association vectors are computed for
-the foreground sampled RoIs of every frame; their triplet loss runs over the whole window.
+In training, the mask and association heads see the sampled foreground RoIs of each frame (at
+most `mask_rois_per_image` of them, a random subset, when that is > 0). Sampled RoIs labelled
+background whose box lies mostly (> `ignore_overlap`) inside the frame's ignore mask become "don't
+care" (never sampled). Association vectors are computed for the same foreground RoIs of every
+frame; their triplet loss runs over the whole window.
 At inference the mask and association branches run on the final detections (after NMS).
 """
 
@@ -24,10 +26,11 @@ import torch
 from torch import Tensor, nn
 from torchvision.models.detection.faster_rcnn import TwoMLPHead
 from torchvision.models.detection.mask_rcnn import MaskRCNNHeads
-from torchvision.models.detection.roi_heads import RoIHeads, fastrcnn_loss, maskrcnn_inference, maskrcnn_loss
+from torchvision.models.detection.roi_heads import RoIHeads, fastrcnn_loss, maskrcnn_inference
 
 from segtrack.models.association import AssociationHead, batch_hard_triplet_loss, mask_weighted_pool
 from segtrack.models.backbone import Res5Head
+from segtrack.models.roi_align import mask_loss
 from segtrack.models.rpn import ignore_fraction
 
 
@@ -133,6 +136,7 @@ class TrackRoIHeads(RoIHeads):
         detections_per_img: int = 100,
         ignore_overlap: float = 0.5,
         triplet_margin: float = 0.2,
+        mask_rois_per_image: int = 0,
     ) -> None:
         super().__init__(
             box_roi_pool,
@@ -156,6 +160,7 @@ class TrackRoIHeads(RoIHeads):
         self.mask_source = association_source == "mask"
         self.ignore_overlap = ignore_overlap
         self.triplet_margin = triplet_margin
+        self.mask_rois_per_image = mask_rois_per_image
 
     def sample_rois(
         self, proposals: List[Tensor], targets: List[Dict[str, Tensor]]
@@ -241,6 +246,8 @@ class TrackRoIHeads(RoIHeads):
             offset = 0
             for i in range(len(proposals)):
                 pos = torch.where(labels[i] > 0)[0]
+                if self.mask_rois_per_image > 0 and pos.numel() > self.mask_rois_per_image:
+                    pos = pos[torch.randperm(pos.numel(), device=pos.device)[: self.mask_rois_per_image]]
                 pos_proposals.append(proposals[i][pos])
                 pos_matched.append(matched_idxs[i][pos])
                 flat_pos.append(pos + offset)
@@ -253,7 +260,7 @@ class TrackRoIHeads(RoIHeads):
             mask_logits = self._mask_logits(mask_features)
             gt_masks = [t["masks"] for t in targets]
             gt_labels = [t["labels"] for t in targets]
-            loss_mask = maskrcnn_loss(mask_logits, pos_proposals, gt_masks, gt_labels, pos_matched)
+            loss_mask = mask_loss(mask_logits, pos_proposals, gt_masks, gt_labels, pos_matched)
 
             all_labels = torch.cat(pos_labels)
             index = torch.arange(all_labels.shape[0], device=all_labels.device)

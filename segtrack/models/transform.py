@@ -12,7 +12,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 from torchvision.models.detection.image_list import ImageList
-from torchvision.models.detection.roi_heads import paste_masks_in_image
+
+from segtrack.models.roi_align import paste_masks
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -96,6 +97,6 @@ class SegTrackTransform(nn.Module):
                 boxes = boxes * scale
             res = dict(det)
             res["boxes"] = boxes
-            res["masks"] = paste_masks_in_image(det["masks"], boxes, original_size)
+            res["masks"] = paste_masks(det["masks"], boxes, original_size[0], original_size[1])
             out.append(res)
         return out

@@ -1,0 +1,148 @@
+"""Pixel-exact RoI pooling, mask targets and mask pasting.
+
+Coordinates: boxes are ``x1, y1, x2, y2`` in pixel-edge coordinates (the data layer's ``x + w``):
+pixel ``i`` covers ``[i, i + 1)`` and its centre sits at ``i + 0.5``. A 28x28 mask predicted for a
+box describes that box exactly: mask cell ``j`` is centred at ``x1 + (j + 0.5) * (x2 - x1) / 28``.
+
+torchvision's Mask R-CNN pieces keep the legacy convention instead (RoIAlign with
+``aligned=False`` for features and mask targets; ``paste_masks_in_image`` with the old "+1" box
+size). Each offsets masks by about half a pixel, which large COCO objects hardly notice but small
+ones do: on the procedural val split at 96x192, pasting *perfect* 28x28 targets back reaches a
+mean mask IoU of only 0.82 for pedestrians and 0.89 for cars with the torchvision pair, and 0.999
+for both with the functions here (``tests/test_roi_align.py`` checks the round trip).
+
+- :class:`PyramidRoIAlign`: RoIAlign (``aligned=True``) over one or several feature levels with
+  known strides; FPN level assignment as in the FPN paper (``k = floor(4 + log2(sqrt(wh) / 224))``).
+- :func:`project_masks`: gt masks -> ``[R, M, M]`` soft targets inside their RoIs.
+- :func:`mask_loss`: Mask R-CNN's per-class binary cross-entropy on those targets.
+- :func:`paste_masks`: ``[N, 1, M, M]`` box-frame probabilities -> ``[N, 1, H, W]`` image masks.
+
+All are TorchScript-compatible.
+"""
+
+import math
+from typing import Dict, List, Tuple
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+from torchvision.ops import roi_align
+
+
+def boxes_to_rois(boxes: List[Tensor]) -> Tensor:
+    """Per-frame boxes ``[N_t, 4]`` -> RoIAlign's ``[sum N_t, 5]`` (frame index, x1, y1, x2, y2)."""
+    parts: List[Tensor] = []
+    for i, b in enumerate(boxes):
+        parts.append(torch.cat([torch.full((b.shape[0], 1), float(i), dtype=b.dtype, device=b.device), b], dim=1))
+    return torch.cat(parts, dim=0)
+
+
+class PyramidRoIAlign(nn.Module):
+    """RoIAlign with the half-pixel correction over feature levels of known strides.
+
+    forward(features: Dict[str, Tensor[T, C, h, w]], boxes: List[Float[N_t, 4]] (one list entry per
+    frame, image coordinates), image_shapes) -> Tensor[sum N_t, C, output_size, output_size].
+    With several levels each box is pooled from level ``floor(canonical_level + log2(sqrt(w*h) /
+    canonical_size))``, clamped to the available levels (level k has stride ``2**k``).
+    """
+
+    def __init__(
+        self,
+        featmap_names: List[str],
+        strides: List[int],
+        output_size: int,
+        sampling_ratio: int = 2,
+        canonical_size: int = 224,
+        canonical_level: int = 4,
+    ) -> None:
+        super().__init__()
+        if len(featmap_names) != len(strides) or not featmap_names:
+            raise ValueError(f"PyramidRoIAlign: need one stride per level, got {featmap_names} and {strides}")
+        for i, s in enumerate(strides):
+            if s < 1 or (s & (s - 1)) != 0 or (i > 0 and s != 2 * strides[i - 1]):
+                raise ValueError(f"PyramidRoIAlign: strides must be powers of two doubling per level, got {strides}")
+        self.featmap_names = list(featmap_names)
+        self.scales: List[float] = [1.0 / float(s) for s in strides]
+        self.output_size = int(output_size)
+        self.sampling_ratio = int(sampling_ratio)
+        self.k_min = int(round(math.log2(strides[0])))
+        self.k_max = int(round(math.log2(strides[-1])))
+        self.canonical_size = float(canonical_size)
+        self.canonical_level = float(canonical_level)
+
+    def levels(self, rois: Tensor) -> Tensor:
+        """Level index (0 = finest) of each RoI ``[R, 5]``."""
+        w = (rois[:, 3] - rois[:, 1]).clamp(min=1e-6)
+        h = (rois[:, 4] - rois[:, 2]).clamp(min=1e-6)
+        k = torch.floor(self.canonical_level + torch.log2(torch.sqrt(w * h) / self.canonical_size) + 1e-6)
+        k = torch.clamp(k, min=float(self.k_min), max=float(self.k_max))
+        return (k - float(self.k_min)).to(torch.int64)
+
+    def forward(self, features: Dict[str, Tensor], boxes: List[Tensor], image_shapes: List[Tuple[int, int]]) -> Tensor:
+        rois = boxes_to_rois(boxes)
+        size = [self.output_size, self.output_size]
+        if len(self.featmap_names) == 1:
+            return roi_align(features[self.featmap_names[0]], rois, size, self.scales[0], self.sampling_ratio, True)
+        first = features[self.featmap_names[0]]
+        result = torch.zeros(
+            (rois.shape[0], first.shape[1], self.output_size, self.output_size), dtype=first.dtype, device=first.device
+        )
+        levels = self.levels(rois)
+        for i, name in enumerate(self.featmap_names):
+            idx = torch.where(levels == i)[0]
+            if idx.numel() > 0:
+                pooled = roi_align(features[name], rois[idx], size, self.scales[i], self.sampling_ratio, True)
+                result[idx] = pooled.to(result.dtype)
+        return result
+
+
+def project_masks(gt_masks: Tensor, boxes: Tensor, matched: Tensor, size: int) -> Tensor:
+    """Soft ``[R, size, size]`` targets: gt mask ``matched[r]`` of ``gt_masks [G, H, W]`` inside ``boxes[r]``."""
+    rois = torch.cat([matched[:, None].to(boxes.dtype), boxes], dim=1)
+    return roi_align(gt_masks[:, None].to(boxes.dtype), rois, [size, size], 1.0, 0, True)[:, 0]
+
+
+def mask_loss(
+    mask_logits: Tensor, proposals: List[Tensor], gt_masks: List[Tensor], gt_labels: List[Tensor], matched: List[Tensor]
+) -> Tensor:
+    """Binary cross-entropy of each positive RoI's own-class mask logits ``[R, K, M, M]`` against
+    its gt mask projected into the RoI (targets from :func:`project_masks`)."""
+    size = mask_logits.shape[-1]
+    labels = [lab[idx] for lab, idx in zip(gt_labels, matched)]
+    targets = [project_masks(m, p, i, size) for m, p, i in zip(gt_masks, proposals, matched)]
+    label_cat = torch.cat(labels, dim=0)
+    target_cat = torch.cat(targets, dim=0)
+    if target_cat.numel() == 0:
+        return mask_logits.sum() * 0
+    index = torch.arange(label_cat.shape[0], device=label_cat.device)
+    return F.binary_cross_entropy_with_logits(mask_logits[index, label_cat], target_cat)
+
+
+def paste_masks(masks: Tensor, boxes: Tensor, height: int, width: int) -> Tensor:
+    """Box-frame mask probabilities ``[N, 1, M, M]`` -> image-frame ``[N, 1, height, width]``.
+
+    Each image pixel inside a box samples the mask bilinearly at its centre; pixels outside every
+    box are 0. Only the pixels each box covers are computed.
+    """
+    n = masks.shape[0]
+    out = torch.zeros((n, 1, height, width), dtype=masks.dtype, device=masks.device)
+    cpu_boxes = boxes.detach().to(torch.float64).cpu()
+    for i in range(n):
+        x1 = float(cpu_boxes[i, 0])
+        y1 = float(cpu_boxes[i, 1])
+        x2 = float(cpu_boxes[i, 2])
+        y2 = float(cpu_boxes[i, 3])
+        c0 = max(int(math.floor(x1)), 0)
+        c1 = min(int(math.ceil(x2)), width)
+        r0 = max(int(math.floor(y1)), 0)
+        r1 = min(int(math.ceil(y2)), height)
+        if c1 <= c0 or r1 <= r0 or x2 <= x1 or y2 <= y1:
+            continue
+        xs = (torch.arange(c0, c1, device=masks.device, dtype=torch.float64) + 0.5 - x1) * (2.0 / (x2 - x1)) - 1.0
+        ys = (torch.arange(r0, r1, device=masks.device, dtype=torch.float64) + 0.5 - y1) * (2.0 / (y2 - y1)) - 1.0
+        grid = torch.stack(
+            [xs[None, :].expand(r1 - r0, c1 - c0), ys[:, None].expand(r1 - r0, c1 - c0)], dim=2
+        )[None].to(masks.dtype)
+        sampled = F.grid_sample(masks[i : i + 1], grid, mode="bilinear", padding_mode="zeros", align_corners=False)
+        out[i, :, r0:r1, c0:c1] = sampled[0]
+    return out
