@@ -17,6 +17,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("synth", "render a built-in dataset (procedural video or replay of real annotations)"),
     "eval": ("evaluate", "score tracker results against ground truth (CLEAR-MOTS, HOTA, IDF1)"),
     "track": ("track", "run a trained model on a video, image folder or dataset (same as infer.py)"),
+    "tune": ("tune", "pick per-class tracker thresholds for a checkpoint on labelled sequences"),
     "export": ("export", "export a checkpoint as a TorchScript file for deployment"),
 }
 

@@ -53,7 +53,7 @@ import os
 import time
 from contextlib import ExitStack, nullcontext
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 import cv2
 import numpy as np
@@ -62,7 +62,7 @@ import torch.nn.functional as F
 
 from segtrack.data.mots_txt import CAR, CLASS_NAMES, PEDESTRIAN
 from segtrack.inference.progress import Progress
-from segtrack.inference.sources import CorruptFrame, FrameSource, open_sources
+from segtrack.inference.sources import CorruptFrame, Frame, FrameSource, open_sources
 from segtrack.inference.windows import check_window, iter_windows
 from segtrack.inference.writers import MotsTxtWriter, OverlayRenderer, OverlayVideoWriter, PngInstanceWriter
 from segtrack.tracking import FrameDetections, Tracker, TrackerConfig
@@ -257,10 +257,8 @@ def _run_sequence(
     src.on_corrupt = on_corrupt
     tracker = Tracker(tracker_cfg)
     renderer = OverlayRenderer(trajectories=trajectories)
-    emb_dim = int(getattr(cfg, "embedding_dim", 128))
     track_ids: dict[int, set[int]] = {CAR: set(), PEDESTRIAN: set()}
-    sizes: dict[str, tuple[int, int]] = {}
-    net_seconds = 0.0
+    info: dict[str, Any] = {}
     frames_done = 0
     started = time.perf_counter()
     outputs = {"txt": f"{src.name}.txt"}
@@ -269,66 +267,95 @@ def _run_sequence(
     if write_video:
         outputs["video"] = f"{src.name}_overlay.mp4"
 
-    def prepared() -> Any:
-        # Each frame is resized once, however many windows it is part of.
-        for frame in src:
-            h, w = frame.size
-            if "size" not in sizes:
-                sizes["size"] = (h, w)
-                sizes["input"] = input_size if input_size is not None else inference_size(cfg, h, w)
-            ih, iw = sizes["input"]
-            small = frame.image if (ih, iw) == (h, w) else cv2.resize(frame.image, (iw, ih), interpolation=cv2.INTER_AREA)
-            yield frame, small
-
-    autocast = torch.autocast("cuda", dtype=torch.float16) if half else nullcontext()
     with ExitStack() as stack:
         txt = stack.enter_context(MotsTxtWriter(out / outputs["txt"]))
         png = PngInstanceWriter(out / outputs["png"]) if write_png else None
         video: OverlayVideoWriter | None = None
-        state: list[torch.Tensor] = []
         objects_written = 0
-        for win in iter_windows(prepared(), window, keep, offset):
-            images = torch.from_numpy(np.stack([small for _, small in win.items]))
-            images = images.to(device).permute(0, 3, 1, 2).float().div_(255.0)
-            t0 = time.perf_counter()
-            with torch.inference_mode(), autocast:
-                detections, state = net.stream(images, state, win.plan.keep)
-            if str(device).startswith("cuda"):
-                torch.cuda.synchronize()
-            net_seconds += time.perf_counter() - t0
-            if len(detections) != win.plan.length:
-                raise RuntimeError(f"network returned {len(detections)} detection dicts for a window of {win.plan.length} frames")
-            first = win.plan.emit_start - win.plan.start
-            for j, (frame, _small) in enumerate(win.emitted):
-                h, w = frame.size
-                dets = _frame_detections(detections[first + j], (h, w), sizes["input"], mask_threshold, emb_dim)
-                tracked = tracker.update(dets)
-                objects_written += txt.write_frame(frame.index, tracked, h, w)
-                for obj in tracked:
-                    track_ids.setdefault(int(obj.class_id), set()).add(int(obj.track_id))
-                if png is not None:
-                    png.write_frame(frame.index, tracked, h, w)
-                if write_video:
-                    if video is None:
-                        video = stack.enter_context(OverlayVideoWriter(out / outputs["video"], src.fps, (h, w)))
-                    video.write(renderer.render(frame.image, tracked))
-                frames_done += 1
-                bar.update()
-            del detections, images
+        for frame, dets in stream_detections(
+            net, cfg, src, window, keep, offset, device, half, input_size, mask_threshold, info
+        ):
+            h, w = frame.size
+            tracked = tracker.update(dets)
+            objects_written += txt.write_frame(frame.index, tracked, h, w)
+            for obj in tracked:
+                track_ids.setdefault(int(obj.class_id), set()).add(int(obj.track_id))
+            if png is not None:
+                png.write_frame(frame.index, tracked, h, w)
+            if write_video:
+                if video is None:
+                    video = stack.enter_context(OverlayVideoWriter(out / outputs["video"], src.fps, (h, w)))
+                video.write(renderer.render(frame.image, tracked))
+            frames_done += 1
+            bar.update()
     bar.close()
     elapsed = time.perf_counter() - started
     return {
         "frames": frames_done,
         "frames_expected": src.expected_frames(),
-        "size": list(sizes["size"]),
-        "input_size": list(sizes["input"]),
+        "size": list(info["size"]) if "size" in info else None,
+        "input_size": list(info["input"]) if "input" in info else None,
         "fps": frames_done / elapsed if elapsed > 0 else 0.0,
-        "network_fps": frames_done / net_seconds if net_seconds > 0 else 0.0,
+        "network_fps": frames_done / info["net_seconds"] if info.get("net_seconds") else 0.0,
         "tracks": {CLASS_NAMES[c]: len(track_ids.get(c, ())) for c in (CAR, PEDESTRIAN)},
         "objects": objects_written,
         "skipped_frames": [{"index": c.index, "reason": c.reason} for c in src.corrupt],
         "outputs": outputs,
     }
+
+
+def stream_detections(
+    net: torch.nn.Module,
+    cfg: Any,
+    src: FrameSource,
+    window: int,
+    keep: int,
+    offset: int,
+    device: str = "cpu",
+    half: bool = False,
+    input_size: tuple[int, int] | None = None,
+    mask_threshold: float = 0.5,
+    info: dict[str, Any] | None = None,
+) -> Iterator[tuple[Frame, FrameDetections]]:
+    """``(frame, detections at the frame's resolution)`` for every frame of ``src``, in order.
+
+    Steps 1-3 of the module docstring without the tracker: frames are resized once, grouped into
+    windows of ``window`` frames emitting ``keep`` (starting ``offset`` into the window), and the
+    recurrent state is carried from window to window. ``info`` (if given) receives ``size`` (the
+    source ``(h, w)``), ``input`` (the network's) and ``net_seconds``.
+    """
+    info = {} if info is None else info
+    info.setdefault("net_seconds", 0.0)
+    emb_dim = int(getattr(cfg, "embedding_dim", 128))
+
+    def prepared() -> Iterator[tuple[Frame, np.ndarray]]:
+        # Each frame is resized once, however many windows it is part of.
+        for frame in src:
+            h, w = frame.size
+            if "size" not in info:
+                info["size"] = (h, w)
+                info["input"] = input_size if input_size is not None else inference_size(cfg, h, w)
+            ih, iw = info["input"]
+            small = frame.image if (ih, iw) == (h, w) else cv2.resize(frame.image, (iw, ih), interpolation=cv2.INTER_AREA)
+            yield frame, small
+
+    autocast = torch.autocast("cuda", dtype=torch.float16) if half else nullcontext()
+    state: list[torch.Tensor] = []
+    for win in iter_windows(prepared(), window, keep, offset):
+        images = torch.from_numpy(np.stack([small for _, small in win.items]))
+        images = images.to(device).permute(0, 3, 1, 2).float().div_(255.0)
+        t0 = time.perf_counter()
+        with torch.inference_mode(), autocast:
+            detections, state = net.stream(images, state, win.plan.keep)
+        if str(device).startswith("cuda"):
+            torch.cuda.synchronize()
+        info["net_seconds"] += time.perf_counter() - t0
+        if len(detections) != win.plan.length:
+            raise RuntimeError(f"network returned {len(detections)} detection dicts for a window of {win.plan.length} frames")
+        first = win.plan.emit_start - win.plan.start
+        for j, (frame, _small) in enumerate(win.emitted):
+            yield frame, _frame_detections(detections[first + j], frame.size, info["input"], mask_threshold, emb_dim)
+        del detections, images
 
 
 def _frame_detections(

@@ -40,3 +40,16 @@ def checked_device(text: str) -> str:
     if not (device in ("cpu", "cuda") or (device.startswith("cuda:") and device[5:].isdigit())):
         raise ValueError(f"--device: expected cpu, cuda or cuda:N, got {device!r}")
     return device
+
+
+def number_list(text: str) -> list[float]:
+    """Comma-separated numbers (``0.5,0.7,0.9``); an empty string is the empty list."""
+    if not text.strip():
+        return []
+    values: list[float] = []
+    for part in text.split(","):
+        try:
+            values.append(float(part))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected comma-separated numbers (e.g. 0.5,0.7,0.9), got {text!r}") from None
+    return values

@@ -1,0 +1,168 @@
+"""Tune the tracker's per-class options for a trained network on labelled sequences.
+
+Track R-CNN tuned its tracker's thresholds per class on training data; the right score
+threshold depends on how confident a particular network is (a briefly trained one scores many
+false positives highly), and the embedding distance on its embedding scale. :func:`tune_tracker`
+runs the network once over the sequences (:func:`collect_detections`), then, for each class in
+turn, runs the tracker and the evaluator once per candidate value and keeps the value with the
+best sMOTSA for that class (coordinate ascent: score thresholds first, then embedding distances,
+each with the other class's values fixed). A candidate replaces the current value only if it
+scores strictly better, so ties keep the base config's value.
+
+Tune on training sequences and report on held-out ones: values picked on the evaluation split
+flatter the model. ``segtrack tune`` wraps this (see ``segtrack tune --help``).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+from segtrack.data.mots_txt import CAR, CLASS_NAMES, PEDESTRIAN
+from segtrack.inference.runner import DEFAULT_WINDOW, _resolve_network, default_keep, resolve_tracker_config, stream_detections
+from segtrack.inference.sources import open_sources
+from segtrack.inference.windows import check_window
+from segtrack.tracking import TrackerConfig
+from segtrack.training.validation import CompactDetections, DetectionCollector, track_and_evaluate
+
+DEFAULT_THRESHOLDS: tuple[float, ...] = (0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.94, 0.97, 0.99)
+DEFAULT_DISTANCES: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0, 4.0)
+TUNED_CLASSES: tuple[int, ...] = (CAR, PEDESTRIAN)
+
+
+@dataclass
+class TuneResult:
+    """The tuned config and every evaluated candidate.
+
+    ``trials``: one dict per tracker run: ``class``, ``option`` (``score_threshold`` or
+    ``max_embedding_distance``), ``value``, and that class's ``sMOTSA``, ``MOTSA``, ``MOTSP``,
+    ``IDS``, ``TP``, ``FP``, ``FN``. ``before``/``after``: per-class sMOTSA of the base config and
+    of the tuned one.
+    """
+
+    config: TrackerConfig
+    trials: list[dict[str, Any]] = field(default_factory=list)
+    before: dict[str, float] = field(default_factory=dict)
+    after: dict[str, float] = field(default_factory=dict)
+    frames: int = 0
+
+
+def collect_detections(
+    network: Any,
+    root: str | os.PathLike,
+    seqmap: str | os.PathLike | None = None,
+    window: int | None = None,
+    device: str = "cpu",
+    input_size: tuple[int, int] | None = None,
+    mask_threshold: float = 0.5,
+    min_score: float = 0.0,
+    max_frames: int | None = None,
+    model_config: Any = None,
+) -> tuple[DetectionCollector, dict[str, Any] | None]:
+    """Network detections of every frame of the dataset ``root`` (sequences of ``seqmap``).
+
+    ``network`` is a checkpoint path or a ``SegTrackNet`` (with ``model_config``). Detections below
+    ``min_score`` are dropped. Returns the collector and the checkpoint meta (``None`` for a
+    module), whose ``tracker_config`` is the tracker the training run validated with.
+    """
+    net, cfg, meta = _resolve_network(network, model_config)
+    net = net.to(device).eval()
+    T = DEFAULT_WINDOW if window is None else window
+    keep, offset = default_keep(cfg, T)
+    check_window(T, keep, offset)
+    collector = DetectionCollector()
+    sources = open_sources(root, seqmap, max_frames)
+    if not sources:
+        raise ValueError(f"{root}: no sequences to tune on")
+    for src in sources:
+        for frame, dets in stream_detections(net, cfg, src, T, keep, offset, device, False, input_size, mask_threshold):
+            collector.add(src.name, frame.index, CompactDetections.from_frame(dets, min_score=min_score))
+    return collector, meta
+
+
+def _with(config: TrackerConfig, class_id: int, option: str, value: float) -> TrackerConfig:
+    out = copy.deepcopy(config)
+    setattr(out.classes[class_id], option, float(value))
+    out.validate()
+    return out
+
+
+def _class_metrics(report: dict[str, Any], class_id: int) -> dict[str, Any]:
+    per_class = report.get(CLASS_NAMES[class_id], {})
+    return {k: per_class.get(k) for k in ("sMOTSA", "MOTSA", "MOTSP", "IDS", "TP", "FP", "FN")}
+
+
+def _score(metrics: dict[str, Any]) -> float:
+    return float(metrics["sMOTSA"]) if metrics.get("sMOTSA") is not None else -math.inf
+
+
+def tune_tracker(
+    collector: DetectionCollector,
+    root: str | os.PathLike,
+    base: TrackerConfig,
+    thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
+    distances: Sequence[float] = DEFAULT_DISTANCES,
+    iou_rule: str = "trackeval",
+) -> TuneResult:
+    """Pick each class's ``score_threshold`` (from ``thresholds``), then ``max_embedding_distance``
+    (from ``distances``; empty = keep the base value) by sMOTSA on the collected sequences."""
+    if len(collector) == 0:
+        raise ValueError("tune_tracker: no detections collected (no frames in the sequences?)")
+    for name, values, low, high in (("thresholds", thresholds, 0.0, 1.0), ("distances", distances, 0.0, math.inf)):
+        for v in values:
+            if not (isinstance(v, (int, float)) and low <= float(v) <= high and (name == "thresholds" or v > 0)):
+                raise ValueError(f"tune_tracker: {name} must be numbers in [{low}, {high}], got {v!r}")
+    missing = [CLASS_NAMES[c] for c in TUNED_CLASSES if c not in base.classes]
+    if missing:
+        raise ValueError(f"tune_tracker: the base tracker config does not track {missing}")
+    config = copy.deepcopy(base)
+    base_report, _, _ = track_and_evaluate(collector, root, config, iou_rule)
+    result = TuneResult(config=config, frames=len(collector))
+    result.before = {CLASS_NAMES[c]: float(_class_metrics(base_report, c)["sMOTSA"] or 0.0) for c in TUNED_CLASSES}
+    for option, values in (("score_threshold", thresholds), ("max_embedding_distance", distances)):
+        for class_id in TUNED_CLASSES:
+            if not values:
+                continue
+            # The current value stays unless a candidate scores strictly better.
+            current, _, _ = track_and_evaluate(collector, root, config, iou_rule)
+            best_value = getattr(config.classes[class_id], option)
+            best_score = _score(_class_metrics(current, class_id))
+            for value in values:
+                trial = _with(config, class_id, option, value)
+                report, _, _ = track_and_evaluate(collector, root, trial, iou_rule)
+                metrics = _class_metrics(report, class_id)
+                result.trials.append({"class": CLASS_NAMES[class_id], "option": option, "value": float(value), **metrics})
+                if _score(metrics) > best_score:
+                    best_value, best_score = value, _score(metrics)
+            config = _with(config, class_id, option, best_value)
+    result.config = config
+    final, _, _ = track_and_evaluate(collector, root, config, iou_rule)
+    result.after = {CLASS_NAMES[c]: float(_class_metrics(final, c)["sMOTSA"] or 0.0) for c in TUNED_CLASSES}
+    return result
+
+
+def tune_checkpoint(
+    checkpoint: str | os.PathLike,
+    root: str | os.PathLike,
+    seqmap: str | os.PathLike | None = None,
+    tracker_config: Any = None,
+    thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
+    distances: Sequence[float] = DEFAULT_DISTANCES,
+    window: int | None = None,
+    device: str = "cpu",
+    input_size: tuple[int, int] | None = None,
+    max_frames: int | None = None,
+    iou_rule: str = "trackeval",
+) -> TuneResult:
+    """:func:`collect_detections` + :func:`tune_tracker`; the base tracker is ``tracker_config``
+    (a ``TrackerConfig``, dict or YAML path) or else the one stored in the checkpoint."""
+    net, cfg, meta = _resolve_network(checkpoint, None)
+    base = resolve_tracker_config(tracker_config, meta.get("tracker_config") if meta else None)
+    # Keep every detection any trial (or the base config) could use.
+    floors = list(thresholds) + [base.classes[c].score_threshold for c in TUNED_CLASSES if c in base.classes]
+    collector, _ = collect_detections(net, root, seqmap, window, device, input_size,
+                                      min_score=min(floors), max_frames=max_frames, model_config=cfg)
+    return tune_tracker(collector, root, base, thresholds, distances, iou_rule)

@@ -1,0 +1,122 @@
+"""Tracker tuning (segtrack.inference.tune, `segtrack tune`) on labelled sequences."""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from segtrack.cli import main
+from segtrack.data import CAR, MotsObject, encode_mask, write_mots_txt
+from segtrack.inference.tune import collect_detections, tune_tracker
+from segtrack.synth import generate_procedural
+from segtrack.tracking import TrackerConfig
+from test_inference_runner import LOW_TRACKER, FakeConfig, save_checkpoint, square_mask, tiny_config, write_square_folder
+
+
+class SquareWithClutterNet(torch.nn.Module):
+    """The true square (score 0.9, embedding = its x position / 10, so it drifts 0.3 per frame)
+    and a false positive in the top-left corner (score 0.6) in every frame."""
+
+    def stream(self, images: torch.Tensor, state: list[torch.Tensor], keep: int):
+        dets = []
+        for img in images:
+            mask = img[0] > 0.5
+            ys, xs = torch.nonzero(mask, as_tuple=True)
+            box = torch.stack([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1]).float()
+            clutter = torch.zeros_like(img[0])
+            clutter[0:8, 0:8] = 1.0
+            emb = torch.zeros(2, 8)
+            emb[0, 0] = float(xs.min()) / 10.0
+            emb[1, 1] = 5.0
+            dets.append({
+                "boxes": torch.stack([box, torch.tensor([0.0, 0.0, 8.0, 8.0])]),
+                "labels": torch.tensor([1, 1]),
+                "scores": torch.tensor([0.9, 0.6]),
+                "masks": torch.stack([mask.float(), clutter])[:, None],
+                "embeddings": emb,
+            })
+        return dets, []
+
+
+def write_labelled_squares(root: Path, sequences: dict[str, int]) -> Path:
+    for name, frames in sequences.items():
+        write_square_folder(root / "image_02" / name, range(frames))
+        objects = [MotsObject(f, 1001, CAR, square_mask(f).shape[0], square_mask(f).shape[1],
+                              encode_mask(square_mask(f).astype(np.uint8))) for f in range(frames)]
+        (root / "instances_txt").mkdir(parents=True, exist_ok=True)
+        write_mots_txt(root / "instances_txt" / f"{name}.txt", objects)
+    return root
+
+
+def test_tuning_drops_the_false_positives_and_keeps_the_track_together(tmp_path: Path) -> None:
+    root = write_labelled_squares(tmp_path / "ds", {"0000": 10, "0001": 8})
+    collector, meta = collect_detections(SquareWithClutterNet(), root, window=4, model_config=FakeConfig(temporal="none"))
+    assert meta is None and len(collector) == 18
+    base = TrackerConfig.from_dict(LOW_TRACKER)  # threshold 0: the clutter becomes a false track
+    base.classes[CAR].max_embedding_distance = 0.1  # below the 0.3 drift: a new id every frame
+    result = tune_tracker(collector, root, base, thresholds=[0.3, 0.75, 0.95], distances=[0.1, 1.0])
+    car = result.config.classes[CAR]
+    # 0.95 would drop the true square too; 0.75 keeps it and drops the clutter (0.6)
+    assert car.score_threshold == 0.75
+    assert car.max_embedding_distance == 1.0
+    assert result.after["car"] == pytest.approx(100.0)
+    assert result.before["car"] < 0.0  # one FP and one id switch per frame
+    options = [(t["class"], t["option"], t["value"]) for t in result.trials]
+    assert ("car", "score_threshold", 0.95) in options and ("pedestrian", "max_embedding_distance", 1.0) in options
+    at_095 = next(t for t in result.trials if t["class"] == "car" and t["value"] == 0.95)
+    assert at_095["TP"] == 0 and at_095["FN"] == 18
+
+
+def test_bad_candidates_are_refused(tmp_path: Path) -> None:
+    root = write_labelled_squares(tmp_path / "ds", {"0000": 4})
+    collector, _ = collect_detections(SquareWithClutterNet(), root, window=4, model_config=FakeConfig(temporal="none"))
+    with pytest.raises(ValueError, match="thresholds must be numbers in"):
+        tune_tracker(collector, root, TrackerConfig(), thresholds=[1.5])
+    with pytest.raises(ValueError, match="distances"):
+        tune_tracker(collector, root, TrackerConfig(), distances=[-1.0])
+
+
+def test_cli_tunes_a_checkpoint_on_procedural_data_and_track_reads_the_yaml(tmp_path: Path, capsys) -> None:
+    root = tmp_path / "proc"
+    generate_procedural(root, sequences=2, frames=6, height=48, width=80, seed=3)
+    ckpt = save_checkpoint(tmp_path / "tiny.ckpt", tiny_config())
+    out = tmp_path / "tracker.yaml"
+    argv = ["tune", "--checkpoint", str(ckpt), "--root", str(root), "--seqmap", str(root / "seqmaps" / "train.seqmap"),
+            "--out", str(out), "--thresholds", "0.0,0.5", "--distances", "1,100", "--window", "3",
+            "--json", str(tmp_path / "trials.json")]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "score_threshold" in printed and f"wrote {out}" in printed
+    tuned = TrackerConfig.from_yaml(out)
+    assert tuned.classes[CAR].score_threshold in (0.0, 0.5)
+    assert out.read_text().startswith("# segtrack tune:")
+    assert main(argv) == 2  # exists
+    assert "exists" in capsys.readouterr().err
+    assert main(["track", "--checkpoint", str(ckpt), "--source", str(root), "--seqmap", str(root / "seqmaps" / "val.seqmap"),
+                 "--tracker", str(out), "--out", str(tmp_path / "tracks"), "--no-video", "--quiet", "--window", "3"]) == 0
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--thresholds", "0.5,abc"], "comma-separated numbers"),
+        (["--thresholds", "", "--distances", ""], "nothing to tune"),
+        (["--device", "tpu"], "--device"),
+    ],
+)
+def test_cli_bad_options(tmp_path: Path, capsys, extra: list[str], message: str) -> None:
+    ckpt = save_checkpoint(tmp_path / "tiny.ckpt", tiny_config())
+    with pytest.raises(SystemExit) if "abc" in extra[-1] else contextlib.nullcontext():
+        code = main(["tune", "--checkpoint", str(ckpt), "--root", str(tmp_path), "--out", str(tmp_path / "t.yaml"), *extra])
+        assert code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "t.yaml").exists()
+
+
+def test_missing_checkpoint_is_named(tmp_path: Path, capsys) -> None:
+    assert main(["tune", "--checkpoint", str(tmp_path / "nope.ckpt"), "--root", str(tmp_path), "--out", str(tmp_path / "t.yaml")]) == 2
+    assert "nope.ckpt" in capsys.readouterr().err
