@@ -96,7 +96,7 @@ def default_keep(model_config: Any, window: int) -> tuple[int, int]:
     return (window, 0)
 
 
-def _resolve_network(network: Any, model_config: Any) -> tuple[torch.nn.Module, Any, dict[str, Any] | None]:
+def resolve_network(network: Any, model_config: Any) -> tuple[torch.nn.Module, Any, dict[str, Any] | None]:
     """``(net, model_config, checkpoint meta or None)``."""
     if isinstance(network, (str, os.PathLike)):
         from segtrack.training.checkpoint import load_network
@@ -185,7 +185,7 @@ def track_source(
     names = [s.name for s in sources]
     if len(set(names)) != len(names):
         raise ValueError(f"{source}: sequence names repeat ({names}); each needs its own <seq>.txt")
-    net, cfg, meta = _resolve_network(network, model_config)
+    net, cfg, meta = resolve_network(network, model_config)
     tracker_cfg = resolve_tracker_config(tracker_config, meta.get("tracker_config") if meta else None)
     T = DEFAULT_WINDOW if window is None else window
     if keep is None:

@@ -22,7 +22,13 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 from segtrack.data.mots_txt import CAR, CLASS_NAMES, PEDESTRIAN
-from segtrack.inference.runner import DEFAULT_WINDOW, _resolve_network, default_keep, resolve_tracker_config, stream_detections
+from segtrack.inference.runner import (
+    DEFAULT_WINDOW,
+    default_keep,
+    resolve_network,
+    resolve_tracker_config,
+    stream_detections,
+)
 from segtrack.inference.sources import open_sources
 from segtrack.inference.windows import check_window
 from segtrack.tracking import TrackerConfig
@@ -68,7 +74,7 @@ def collect_detections(
     ``min_score`` are dropped. Returns the collector and the checkpoint meta (``None`` for a
     module), whose ``tracker_config`` is the tracker the training run validated with.
     """
-    net, cfg, meta = _resolve_network(network, model_config)
+    net, cfg, meta = resolve_network(network, model_config)
     net = net.to(device).eval()
     T = DEFAULT_WINDOW if window is None else window
     keep, offset = default_keep(cfg, T)
@@ -159,7 +165,7 @@ def tune_checkpoint(
 ) -> TuneResult:
     """:func:`collect_detections` + :func:`tune_tracker`; the base tracker is ``tracker_config``
     (a ``TrackerConfig``, dict or YAML path) or else the one stored in the checkpoint."""
-    net, cfg, meta = _resolve_network(checkpoint, None)
+    net, cfg, meta = resolve_network(checkpoint, None)
     base = resolve_tracker_config(tracker_config, meta.get("tracker_config") if meta else None)
     # Keep every detection any trial (or the base config) could use.
     floors = list(thresholds) + [base.classes[c].score_threshold for c in TUNED_CLASSES if c in base.classes]
