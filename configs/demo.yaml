@@ -7,8 +7,11 @@
 # RoI, so FPN both trains faster per step on this CPU (5.6 vs 3.7 steps/s, one thread, equal head
 # sizes; 4.1 with the larger heads below) and
 # detects better (car sMOTSA 48.6 vs -25.3 after 1000 vs 700 steps in 3.5-4 min proxy runs).
-# Cosine decay over `trainer.max_steps`; `trainer.max_time` caps the training wall time so the
-# whole demo stays within 15 minutes on a slow machine (the schedule is then cut short).
+# `trainer.max_time` caps the training wall time so the whole demo stays within 15 minutes, and the
+# cosine schedule follows the time budget (it anneals by max_time, or by max_steps if that comes
+# first), so a slow machine trains fewer steps but still ends with a small learning rate.
+# `segtrack demo` then tunes the tracker's score thresholds on the train sequences (the
+# `tracker_overrides` below only serve the validation passes during training).
 #
 #   python train.py fit --config configs/demo.yaml
 seed_everything: 0
@@ -17,9 +20,9 @@ trainer:
   accelerator: cpu
   devices: 1
   max_epochs: 100              # max_steps ends the run first
-  max_steps: 2000              # the cosine schedule's length (one thread: ~1650 steps fit in max_time)
-  max_time: "00:00:10:30"      # DD:HH:MM:SS; stops earlier on a slow machine
-  check_val_every_n_epoch: 4
+  max_steps: 4000              # more than fit in max_time on 2 CPU cores: the clock ends the run
+  max_time: "00:00:09:45"      # DD:HH:MM:SS; the cosine schedule anneals by this time (see lr_schedule)
+  check_val_every_n_epoch: 2
   num_sanity_val_steps: 0
   log_every_n_steps: 10
   gradient_clip_val: 5.0
@@ -55,6 +58,7 @@ model:
       box_batch_size_per_image: 64   # the FPN box head is cheap (C4 ran conv5 per RoI)
       box_positive_fraction: 0.5
       mask_head_channels: 32
+      mask_rois_per_image: 8         # of up to 32 positives per frame (<= 6 objects): 1.33x faster steps
       detections_per_img: 20
     loss_weights:
       loss_objectness: 1.0
@@ -90,8 +94,8 @@ data:
       brightness: 0.1
       gamma: 0.1
     generate_procedural:
-      sequences: 8
-      frames: 40
+      sequences: 32
+      frames: 30
       height: 96
       width: 192
       seed: 0

@@ -71,5 +71,27 @@ def test_demo_refuses_a_bad_thread_count(tmp_path: Path) -> None:
     out = tmp_path / "never"
     result = _demo("--out", str(out), "--fast", "--threads", "0")
     assert result.returncode == 2
-    assert "--threads: expected an integer >= 1, got 0" in result.stderr
+    assert "--threads: expected auto or an integer >= 1, got 0" in result.stderr
     assert not out.exists()
+
+
+def test_auto_threads_uses_every_core_only_on_an_idle_machine() -> None:
+    from segtrack.commands.demo import auto_threads, busy_cores_now
+
+    assert auto_threads(cores=2, busy_cores=0.0) == 2
+    assert auto_threads(cores=16, busy_cores=0.1) == 4
+    assert auto_threads(cores=2, busy_cores=0.3) == 1  # other load: OpenMP threads would stall
+    assert auto_threads(cores=1, busy_cores=0.0) == 1
+    assert busy_cores_now(0.05) >= 0.0
+
+
+def test_demo_tunes_the_tracker_on_the_train_sequences(demo_out: tuple[Path, subprocess.CompletedProcess]) -> None:
+    from segtrack.tracking import TrackerConfig
+
+    out, _ = demo_out
+    tuned = TrackerConfig.from_yaml(out / "tracker.yaml")
+    trials = json.loads((out / "tune.json").read_text())["trials"]
+    assert {t["option"] for t in trials} == {"score_threshold", "max_embedding_distance"}
+    report = json.loads((out / "metrics.json").read_text())
+    assert report["demo"]["tracker"]["car"]["score_threshold"] == tuned.classes[1].score_threshold
+    assert "tune_s" in report["demo"]["seconds"]

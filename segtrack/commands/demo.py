@@ -3,20 +3,24 @@
 1. generates the procedural dataset (KITTI MOTS layout) into ``OUT/data``;
 2. trains ``configs/demo.yaml`` (the paper's model, shrunk) with checkpoints in
    ``OUT/checkpoints/demo/`` and TensorBoard logs in ``OUT/tensorboard/``;
-3. tracks the val sequences with the trained checkpoint (``OUT/tracks/<seq>.txt``,
+3. tunes the tracker's per-class score thresholds and embedding distances on the *train*
+   sequences (``segtrack tune``; written to ``OUT/tracker.yaml``, the trials to
+   ``OUT/tune.json``), never on val;
+4. tracks the val sequences with the trained checkpoint and that tracker (``OUT/tracks/<seq>.txt``,
    ``OUT/tracks/<seq>_overlay.mp4``), copies the first overlay video to ``OUT/overlay.mp4`` and
    one of its frames to ``OUT/overlay_frame.png``;
-4. evaluates against the ground truth, writes ``OUT/metrics.json`` (the ``segtrack eval --json``
+5. evaluates against the ground truth, writes ``OUT/metrics.json`` (the ``segtrack eval --json``
    layout, plus a ``"demo"`` entry with timings) and prints the metrics table.
 
 ``OUT`` is built in a temporary sibling and appears only when every step succeeded. ``--fast``
 runs a tiny version (a few frames, a few steps) that checks the pipeline in about a minute.
-``--threads`` sets torch's intra-op threads (default 1: see ``run``).
+``--threads`` sets torch's intra-op threads (default ``auto``: see :func:`auto_threads`).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 import sys
 import time
@@ -49,6 +53,11 @@ FAST_OVERRIDES: list[str] = [
 ]
 
 
+# Fewer candidates than `segtrack tune`'s defaults: 24 train sequences are tuned in about 30 s.
+DEMO_THRESHOLDS = (0.5, 0.7, 0.8, 0.85, 0.9, 0.94, 0.97)
+DEMO_DISTANCES = (0.5, 1.0, 2.0)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="runs/demo", metavar="DIR",
                         help="output folder (default runs/demo; refused if it exists, unless --overwrite)")
@@ -58,9 +67,59 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"training config (default {DEFAULT_CONFIG.relative_to(REPO_ROOT)})")
     parser.add_argument("--max-minutes", type=float, default=None, metavar="MIN",
                         help="cap the training wall time (default: the config's trainer.max_time)")
-    parser.add_argument("--threads", type=int, default=1, metavar="N",
-                        help="torch intra-op threads for training and tracking (default 1; the data "
-                             "loader worker uses another core)")
+    parser.add_argument("--threads", default="auto", metavar="N",
+                        help="torch intra-op threads for training and tracking (default auto: every core, "
+                             "up to 4, when the machine is idle, else 1 plus a data-loading worker)")
+
+
+def auto_threads(cores: int | None = None, busy_cores: float | None = None) -> int:
+    """Intra-op threads for ``--threads auto``: every core (up to 4) on an idle machine, else 1.
+
+    On 2 idle cores two threads train the demo 1.25x faster than one thread plus a data-loading
+    worker (200 steps: 42.9 s against 53.7 s). But OpenMP threads that share a core with other
+    load stall each other at every barrier (0.5 against 3.7 steps/s with one thread, measured
+    on this 2-core machine under load), so a machine whose other processes keep a quarter of a
+    core or more busy (:func:`busy_cores_now`) gets 1.
+    """
+    import os
+
+    if cores is None:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if busy_cores is None:
+        busy_cores = busy_cores_now()
+    if cores < 2 or busy_cores >= 0.25:
+        return 1
+    return min(cores, 4)
+
+
+def busy_cores_now(seconds: float = 0.5) -> float:
+    """How many cores other processes keep busy right now (from ``/proc/stat`` over ``seconds``).
+
+    The load average would still count a ``pip install`` that just finished; this looks at the
+    present. Without ``/proc/stat`` (not Linux) the 1-minute load average is used.
+    """
+    import os
+    import time
+
+    def sample() -> tuple[int, int] | None:
+        try:
+            with open("/proc/stat", encoding="ascii") as f:
+                fields = [int(v) for v in f.readline().split()[1:]]
+        except (OSError, ValueError):
+            return None
+        idle = fields[3] + (fields[4] if len(fields) > 4 else 0)  # idle + iowait
+        return sum(fields), idle
+
+    first = sample()
+    if first is None:
+        return float(os.getloadavg()[0]) if hasattr(os, "getloadavg") else 0.0
+    time.sleep(seconds)
+    second = sample()
+    if second is None or second[0] <= first[0]:
+        return 0.0
+    total, idle = second[0] - first[0], second[1] - first[1]
+    cores = os.cpu_count() or 1
+    return max(0.0, (total - idle) / total) * cores
 
 
 def _train(config: Path, tmp: Path, extra: list[str]) -> Any:
@@ -101,6 +160,7 @@ def _first_frame_png(video: Path, target: Path, index: int) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from segtrack.inference import track_source
+    from segtrack.inference.tune import tune_checkpoint
     from segtrack.metrics import evaluate_dirs, format_table, to_json
     from segtrack.utils.atomic import atomic_directory, atomic_write_text
 
@@ -117,15 +177,22 @@ def run(args: argparse.Namespace) -> int:
         seconds = int(args.max_minutes * 60)
         extra += ["--trainer.max_time", f"00:{seconds // 3600:02d}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"]
 
-    if args.threads < 1:
-        raise CommandError(f"--threads: expected an integer >= 1, got {args.threads}")
+    if args.threads == "auto":
+        threads = auto_threads()
+    else:
+        try:
+            threads = int(args.threads)
+        except ValueError:
+            threads = 0
+        if threads < 1:
+            raise CommandError(f"--threads: expected auto or an integer >= 1, got {args.threads}")
     import torch
 
-    # One intra-op thread by default: on 2 cores the data loader worker takes the other one, and
-    # two OpenMP threads sharing a core with any other load collapse (0.5 against 3.7 steps/s with
-    # one thread, C4 config, 2-core machine under load). On an idle machine two threads are ~25%
-    # faster (5.3 against 4.1 steps/s, FPN demo config): pass --threads 2 there.
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(threads)
+    if threads > 1 and not args.fast:
+        # The threads take every core: load the (small) windows in the training process instead
+        # of a worker that would compete with them.
+        extra += ["--data.init_args.num_workers", "0"]
     started = time.perf_counter()
     timings: dict[str, float] = {}
     with atomic_directory(out, overwrite=args.overwrite) as tmp:
@@ -145,9 +212,19 @@ def run(args: argparse.Namespace) -> int:
         seqmap = Path(datamodule._seqmap(datamodule.val_seqmap))
 
         t0 = time.perf_counter()
+        train_seqmap = Path(datamodule._seqmap(datamodule.train_seqmap))
+        print(f"segtrack demo: tuning the tracker on the train sequences ({train_seqmap.name})", file=sys.stderr)
+        tuned = tune_checkpoint(str(last), data_root, train_seqmap, window=datamodule.val_window,
+                                thresholds=DEMO_THRESHOLDS, distances=DEMO_DISTANCES)
+        atomic_write_text(tmp / "tracker.yaml", f"# segtrack demo: tuned on {train_seqmap}\n" + tuned.config.to_yaml())
+        atomic_write_text(tmp / "tune.json", json.dumps(
+            {"before": tuned.before, "after": tuned.after, "frames": tuned.frames, "trials": tuned.trials}, indent=2) + "\n")
+        timings["tune_s"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
         summary = track_source(
-            str(last), data_root, tmp / "tracks", seqmap=seqmap, window=datamodule.val_window,
-            write_video=True, progress=False,
+            str(last), data_root, tmp / "tracks", tracker_config=tuned.config, seqmap=seqmap,
+            window=datamodule.val_window, write_video=True, progress=False,
         )
         timings["track_s"] = time.perf_counter() - t0
 
@@ -170,6 +247,9 @@ def run(args: argparse.Namespace) -> int:
             "epochs": int(trainer.current_epoch),
             "seconds": {k: round(v, 1) for k, v in timings.items()},
             "tracking_fps": round(float(summary["fps"]), 2),
+            "threads": threads,
+            "tracker": {name: {k: cc[k] for k in ("score_threshold", "max_embedding_distance")}
+                        for name, cc in tuned.config.to_dict()["classes"].items()},
         }
         atomic_write_text(tmp / "metrics.json", to_json(report_with_demo))
     print(format_table(report, per_sequence=False))

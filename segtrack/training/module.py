@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 import torch
@@ -70,7 +70,11 @@ class SegTrackModule(LightningModule):
         weight_decay: L2 / decoupled weight decay.
         momentum: SGD momentum (ignored by Adam).
         lr_schedule: ``constant``, ``step`` (multiply by ``lr_gamma`` at each step in
-            ``lr_milestones``) or ``cosine`` (to ``lr * min_lr_ratio`` at the last training step).
+            ``lr_milestones``) or ``cosine`` (to ``lr * min_lr_ratio`` at the last training step;
+            when ``trainer.max_time`` is set, at whichever comes first of the last step and the end
+            of the time budget, so a run cut short by the clock still ends annealed. The time-based
+            schedule depends on the machine's speed: set ``trainer.max_time`` to null for a
+            schedule that is the same on every machine).
         warmup_steps: linear warm-up from ``lr / 10`` over this many optimiser steps.
         tracker_config: YAML of ``segtrack.tracking.TrackerConfig`` used by validation (default:
             the tracker's Track R-CNN values); the resolved config travels in the checkpoint.
@@ -280,6 +284,10 @@ class SegTrackModule(LightningModule):
             torch.set_rng_state(state)
 
     # ------------------------------------------------------------------ optimisation
+    def _time_budget_progress(self) -> float:
+        trainer = self._trainer if hasattr(self, "_trainer") else None
+        return _timer_progress(trainer) if trainer is not None else 0.0
+
     def configure_optimizers(self) -> Any:
         hp = self.hparams
         params = [p for p in self.net.parameters() if p.requires_grad]
@@ -291,21 +299,48 @@ class SegTrackModule(LightningModule):
             opt = torch.optim.SGD(params, lr=hp.lr, momentum=hp.momentum, weight_decay=hp.weight_decay)
         total_steps = max(1, int(self.trainer.estimated_stepping_batches)) if self.trainer is not None else 1
         factor = lr_factor_fn(hp.lr_schedule, hp.warmup_steps, list(hp.lr_milestones or []), hp.lr_gamma,
-                              hp.min_lr_ratio, total_steps)
+                              hp.min_lr_ratio, total_steps, time_progress=self._time_budget_progress)
         scheduler = torch.optim.lr_scheduler.LambdaLR(opt, factor)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": scheduler, "interval": "step", "name": "lr"}}
 
 
+def _timer_progress(trainer: Any) -> float:
+    """Fraction of ``trainer.max_time`` spent in training so far (0 without a time limit)."""
+    from lightning.pytorch.callbacks import Timer
+
+    for callback in getattr(trainer, "callbacks", []) or []:
+        if isinstance(callback, Timer):
+            remaining = callback.time_remaining("train")
+            if remaining is None:
+                return 0.0
+            elapsed = callback.time_elapsed("train")
+            total = elapsed + remaining
+            return elapsed / total if total > 0 else 1.0
+    return 0.0
+
+
 def lr_factor_fn(
-    schedule: str, warmup_steps: int, milestones: list[int], gamma: float, min_ratio: float, total_steps: int
+    schedule: str,
+    warmup_steps: int,
+    milestones: list[int],
+    gamma: float,
+    min_ratio: float,
+    total_steps: int,
+    time_progress: Optional[Callable[[], float]] = None,
 ) -> Any:
-    """The multiplier of the base learning rate at optimiser step ``s`` (for ``LambdaLR``)."""
+    """The multiplier of the base learning rate at optimiser step ``s`` (for ``LambdaLR``).
+
+    ``time_progress`` (cosine only): a function returning the fraction of the training time
+    budget used so far (0..1); the cosine then follows ``max(step progress, time progress)``.
+    """
 
     def factor(step: int) -> float:
         if schedule == "step":
             value = gamma ** sum(1 for m in milestones if step >= m)
         elif schedule == "cosine":
             progress = min(1.0, step / max(1, total_steps - 1))
+            if time_progress is not None:
+                progress = max(progress, min(1.0, float(time_progress())))
             value = min_ratio + (1.0 - min_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress))
         else:
             value = 1.0
