@@ -68,7 +68,7 @@ model:
       loss_mask: 1.0
       loss_association: 1.0
     optimizer: adam
-    lr: 1.0e-3
+    lr: 2.0e-3   # one demo run each, car/ped sMOTSA: 1e-3 44.9/41.2, 2e-3 49.6/43.9, 3e-3 50.2/39.9
     lr_schedule: cosine
     warmup_steps: 50
     tracker_config: configs/tracker/default.yaml
@@ -93,9 +93,12 @@ data:
       scale_range: [1.0, 1.0]
       brightness: 0.1
       gamma: 0.1
+    # Scene variety is what the small model lacks most: on the same held-out scenes, 12 train
+    # sequences beat 6 by +21 / +10 car / pedestrian sMOTSA, and 36 x 20 frames beat 24 x 30 by
+    # +4.7 / +6.5. The last quarter (12 sequences, 533 car / 328 pedestrian masks) is val.
     generate_procedural:
-      sequences: 32
-      frames: 30
+      sequences: 48
+      frames: 20
       height: 96
       width: 192
       seed: 0
