@@ -53,7 +53,8 @@ FAST_OVERRIDES: list[str] = [
 ]
 
 
-# Fewer candidates than `segtrack tune`'s defaults: 24 train sequences are tuned in about 30 s.
+# Fewer candidates than `segtrack tune`'s defaults: the 36 train sequences (720 frames) are
+# tuned in about 32 s on 2 cores.
 DEMO_THRESHOLDS = (0.5, 0.7, 0.8, 0.85, 0.9, 0.94, 0.97)
 DEMO_DISTANCES = (0.5, 1.0, 2.0)
 
@@ -217,8 +218,7 @@ def run(args: argparse.Namespace) -> int:
         tuned = tune_checkpoint(str(last), data_root, train_seqmap, window=datamodule.val_window,
                                 thresholds=DEMO_THRESHOLDS, distances=DEMO_DISTANCES)
         atomic_write_text(tmp / "tracker.yaml", f"# segtrack demo: tuned on {train_seqmap}\n" + tuned.config.to_yaml())
-        atomic_write_text(tmp / "tune.json", json.dumps(
-            {"before": tuned.before, "after": tuned.after, "frames": tuned.frames, "trials": tuned.trials}, indent=2) + "\n")
+        atomic_write_text(tmp / "tune.json", json.dumps(tuned.to_dict(), indent=2) + "\n")
         timings["tune_s"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()

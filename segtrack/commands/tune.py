@@ -75,9 +75,7 @@ def run(args: argparse.Namespace) -> int:
               f"# sMOTSA before -> after: " + ", ".join(f"{c} {result.before[c]:.2f} -> {result.after[c]:.2f}" for c in result.after) + "\n")
     atomic_write_text(out, header + result.config.to_yaml())
     if args.json:
-        atomic_write_text(Path(args.json), json.dumps({"before": result.before, "after": result.after,
-                                                       "frames": result.frames, "trials": result.trials,
-                                                       "config": result.config.to_dict()}, indent=2) + "\n")
+        atomic_write_text(Path(args.json), json.dumps(result.to_dict(), indent=2) + "\n")
     print(format_trials(result))
     chosen = ", ".join(
         f"{name}: score_threshold {cc['score_threshold']}, max_embedding_distance {cc['max_embedding_distance']}"

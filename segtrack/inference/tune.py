@@ -55,6 +55,11 @@ class TuneResult:
     after: dict[str, float] = field(default_factory=dict)
     frames: int = 0
 
+    def to_dict(self) -> dict[str, Any]:
+        """Plain types (the ``--json`` / ``tune.json`` layout)."""
+        return {"before": self.before, "after": self.after, "frames": self.frames, "trials": self.trials,
+                "config": self.config.to_dict()}
+
 
 def collect_detections(
     network: Any,
