@@ -21,7 +21,7 @@ trainer:
   devices: 1
   max_epochs: 100              # max_steps ends the run first
   max_steps: 4000              # more than fit in max_time on 2 CPU cores: the clock ends the run
-  max_time: "00:00:09:45"      # DD:HH:MM:SS; the cosine schedule anneals by this time (see lr_schedule)
+  max_time: "00:00:09:30"      # DD:HH:MM:SS; the cosine schedule anneals by this time (see lr_schedule)
   check_val_every_n_epoch: 2
   num_sanity_val_steps: 0
   log_every_n_steps: 10
@@ -93,11 +93,12 @@ data:
       scale_range: [1.0, 1.0]
       brightness: 0.1
       gamma: 0.1
-    # Scene variety is what the small model lacks most: on the same held-out scenes, 12 train
-    # sequences beat 6 by +21 / +10 car / pedestrian sMOTSA, and 36 x 20 frames beat 24 x 30 by
-    # +4.7 / +6.5. The last quarter (12 sequences, 533 car / 328 pedestrian masks) is val.
+    # Scene variety is what the small model lacks most. On the same held-out scenes (car /
+    # pedestrian sMOTSA): 12 train sequences beat 6 by +21 / +10; 36 x 20 frames beat 24 x 30 by
+    # +4.7 / +6.5; 48 x 20 beat 36 x 20 by +4.4 / +6.6. The last quarter (16 sequences, 828 car /
+    # 345 pedestrian masks) is val.
     generate_procedural:
-      sequences: 48
+      sequences: 64
       frames: 20
       height: 96
       width: 192

@@ -53,8 +53,8 @@ FAST_OVERRIDES: list[str] = [
 ]
 
 
-# Fewer candidates than `segtrack tune`'s defaults: the 36 train sequences (720 frames) are
-# tuned in about 32 s on 2 cores.
+# Fewer candidates than `segtrack tune`'s defaults: the 48 train sequences (960 frames) are
+# tuned in about 46 s on 2 cores.
 DEMO_THRESHOLDS = (0.5, 0.7, 0.8, 0.85, 0.9, 0.94, 0.97)
 DEMO_DISTANCES = (0.5, 1.0, 2.0)
 
