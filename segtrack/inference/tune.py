@@ -129,8 +129,18 @@ def tune_tracker(
     missing = [CLASS_NAMES[c] for c in TUNED_CLASSES if c not in base.classes]
     if missing:
         raise ValueError(f"tune_tracker: the base tracker config does not track {missing}")
+    # The same config comes up more than once (the base, each loop's winner, the result): track
+    # and score each distinct config once.
+    reports: dict[str, dict[str, Any]] = {}
+
+    def report_of(cfg: TrackerConfig) -> dict[str, Any]:
+        key = cfg.to_yaml()
+        if key not in reports:
+            reports[key] = track_and_evaluate(collector, root, cfg, iou_rule)[0]
+        return reports[key]
+
     config = copy.deepcopy(base)
-    base_report, _, _ = track_and_evaluate(collector, root, config, iou_rule)
+    base_report = report_of(config)
     result = TuneResult(config=config, frames=len(collector))
     result.before = {CLASS_NAMES[c]: float(_class_metrics(base_report, c)["sMOTSA"] or 0.0) for c in TUNED_CLASSES}
     for option, values in (("score_threshold", thresholds), ("max_embedding_distance", distances)):
@@ -138,19 +148,19 @@ def tune_tracker(
             if not values:
                 continue
             # The current value stays unless a candidate scores strictly better.
-            current, _, _ = track_and_evaluate(collector, root, config, iou_rule)
+            current = report_of(config)
             best_value = getattr(config.classes[class_id], option)
             best_score = _score(_class_metrics(current, class_id))
             for value in values:
                 trial = _with(config, class_id, option, value)
-                report, _, _ = track_and_evaluate(collector, root, trial, iou_rule)
+                report = report_of(trial)
                 metrics = _class_metrics(report, class_id)
                 result.trials.append({"class": CLASS_NAMES[class_id], "option": option, "value": float(value), **metrics})
                 if _score(metrics) > best_score:
                     best_value, best_score = value, _score(metrics)
             config = _with(config, class_id, option, best_value)
     result.config = config
-    final, _, _ = track_and_evaluate(collector, root, config, iou_rule)
+    final = report_of(config)
     result.after = {CLASS_NAMES[c]: float(_class_metrics(final, c)["sMOTSA"] or 0.0) for c in TUNED_CLASSES}
     return result
 
