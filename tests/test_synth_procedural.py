@@ -53,6 +53,25 @@ def test_split_rule() -> None:
     assert split_names(names) == (names[:7], names[7:])
     assert split_names(names[:3]) == (names[:2], names[2:3])
     assert split_names(names[:1]) == ([], names[:1])
+    assert split_names(names, val_sequences=2) == (names[:7], names[7:])
+    assert split_names(names, val_sequences=5) == (names[:4], names[4:])
+    for bad in (0, 10):
+        with pytest.raises(ValueError, match="val_sequences must be between 1 and sequences"):
+            split_names(names, val_sequences=bad)
+
+
+def test_val_sequences_split_keeps_each_sequence(tmp_path: Path) -> None:
+    """A larger train split adds sequences; sequence i is the same either way (seeded per index)."""
+    small = generate_procedural(tmp_path / "a", sequences=3, frames=2, height=64, width=96)
+    large = generate_procedural(tmp_path / "b", sequences=5, frames=2, height=64, width=96, val_sequences=2)
+    assert [e.name for e in read_seqmap(large / "seqmaps" / "train.seqmap")] == ["0000", "0001", "0002"]
+    assert [e.name for e in read_seqmap(large / "seqmaps" / "val.seqmap")] == ["0003", "0004"]
+    for name in ("0000", "0001", "0002"):
+        assert (small / "instances_txt" / f"{name}.txt").read_bytes() == (large / "instances_txt" / f"{name}.txt").read_bytes()
+    assert json.loads((large / "synth.json").read_text())["val_sequences"] == 2
+    assert "--val-sequences 2" in (large / "README.md").read_text()
+    with pytest.raises(ValueError, match="val_sequences"):
+        generate_procedural(tmp_path / "c", sequences=2, frames=2, val_sequences=2.5)
 
 
 def test_masks_disjoint_sizes_and_counts(dataset: Path) -> None:

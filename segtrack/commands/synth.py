@@ -13,7 +13,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub.required = True
     proc = sub.add_parser("procedural", help="moving textured car/pedestrian shapes (the demo's dataset)")
     proc.add_argument("--out", required=True, type=Path, help="output dataset root")
-    proc.add_argument("--sequences", type=int, default=4, help="number of sequences (last max(1, N//4) are val)")
+    proc.add_argument("--sequences", type=int, default=4, help="number of sequences")
+    proc.add_argument("--val-sequences", type=int, default=None, metavar="N",
+                      help="the last N sequences are the val split (default max(1, sequences // 4))")
     proc.add_argument("--frames", type=int, default=40, help="frames per sequence")
     proc.add_argument("--height", type=int, default=128, help="frame height in pixels")
     proc.add_argument("--width", type=int, default=256, help="frame width in pixels")
@@ -40,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     if args.dataset == "procedural":
         root = generate_procedural(
-            args.out, args.sequences, args.frames, args.height, args.width, seed=args.seed, overwrite=args.overwrite
+            args.out, args.sequences, args.frames, args.height, args.width, seed=args.seed, overwrite=args.overwrite,
+            val_sequences=args.val_sequences,
         )
     else:
         root = render_replay(args.annotations, args.seqmap, args.out, scale=args.scale, seed=args.seed, overwrite=args.overwrite)

@@ -345,9 +345,11 @@ def render_sequence(
     }
 
 
-def split_names(names: list[str]) -> tuple[list[str], list[str]]:
-    """The last ``max(1, n // 4)`` sequences are val, the rest train."""
-    n_val = max(1, len(names) // 4)
+def split_names(names: list[str], val_sequences: int | None = None) -> tuple[list[str], list[str]]:
+    """The last ``val_sequences`` sequences are val (default ``max(1, n // 4)``), the rest train."""
+    n_val = max(1, len(names) // 4) if val_sequences is None else val_sequences
+    if not 1 <= n_val <= len(names):
+        raise ValueError(f"generate_procedural: val_sequences must be between 1 and sequences ({len(names)}), got {n_val}")
     return names[:-n_val], names[-n_val:]
 
 
@@ -359,12 +361,13 @@ def generate_procedural(
     width: int = 256,
     seed: int = 0,
     overwrite: bool = False,
+    val_sequences: int | None = None,
     **options: Any,
 ) -> Path:
     """Render the procedural dataset into ``out_dir`` (KITTI MOTS layout) and return its path.
 
-    Sequences are named ``0000``, ``0001``, ...; the last ``max(1, sequences // 4)`` form the val
-    split, the rest train (``train.seqmap`` is not written when that leaves it empty, i.e. for a
+    Sequences are named ``0000``, ``0001``, ...; the last ``val_sequences`` (default
+    ``max(1, sequences // 4)``) form the val split, the rest train (``train.seqmap`` is not written when that leaves it empty, i.e. for a
     single sequence); ``fulltrain`` lists all. ``options`` are :class:`ProceduralOptions` fields.
     The folder is built in a temporary sibling and moved into place at the end; an existing
     ``out_dir`` raises ``FileExistsError`` unless ``overwrite``.
@@ -375,8 +378,10 @@ def generate_procedural(
             raise ValueError(f"generate_procedural: {arg} must be an integer >= {low}, got {value!r}")
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"generate_procedural: seed must be a non-negative integer, got {seed!r}")
+    if val_sequences is not None and not isinstance(val_sequences, (int, np.integer)):
+        raise ValueError(f"generate_procedural: val_sequences must be an integer, got {val_sequences!r}")
     names = [f"{i:04d}" for i in range(sequences)]
-    train, val = split_names(names)
+    train, val = split_names(names, val_sequences)
     entries = {n: SeqmapEntry(n, 0, frames - 1) for n in names}
     out = Path(out_dir)
     with atomic_directory(out, overwrite=overwrite) as tmp:
@@ -392,6 +397,7 @@ def generate_procedural(
             "kind": "procedural",
             "seed": int(seed),
             "sequences": sequences,
+            "val_sequences": len(val),
             "frames": frames,
             "height": height,
             "width": width,
@@ -408,7 +414,8 @@ def _readme(meta: dict[str, Any]) -> str:
     peds = sum(s["pedestrian_tracks"] for s in meta["stats"].values())
     return (
         "# segtrack procedural MOTS dataset\n\n"
-        f"Made by `segtrack synth procedural --sequences {meta['sequences']} --frames {meta['frames']} "
+        f"Made by `segtrack synth procedural --sequences {meta['sequences']} --val-sequences {meta['val_sequences']} "
+        f"--frames {meta['frames']} "
         f"--height {meta['height']} --width {meta['width']} --seed {meta['seed']}` "
         "(all parameters in `synth.json`).\n\n"
         "KITTI MOTS layout: `image_02/<seq>/<frame:06d>.png`, `instances_txt/<seq>.txt` "
