@@ -1,7 +1,7 @@
 # The demo (`segtrack demo --out runs/demo`): procedural data generated on first use, the paper's
 # model (Table 3 cfg9: ResNet+PONO in every stage, Bi-ConvLSTM w=0.8, association vectors from
 # the mask) shrunk to train from scratch on 2 CPU cores within minutes:
-# ResNet-18 at 1/4 width with GroupNorm (no pretrained weights, batches of one window), 96x192
+# ResNet-18 at 1/4 width with GroupNorm (no pretrained weights, batches of one window), 128x256
 # frames, windows of 4 frames. The FPN layout replaces Track R-CNN's C4 one here: at 96x192 conv4
 # is a 6x12 map (pedestrians, 7-15 px wide, are narrower than a cell) and C4 runs conv5 on every
 # RoI, so FPN both trains faster per step on this CPU (5.6 vs 3.7 steps/s, one thread, equal head
@@ -20,9 +20,10 @@ trainer:
   accelerator: cpu
   devices: 1
   max_epochs: 100              # max_steps ends the run first
-  max_steps: 4000              # more than fit in max_time on 2 CPU cores: the clock ends the run
-  max_time: "00:00:09:30"      # DD:HH:MM:SS; the cosine schedule anneals by this time (see lr_schedule)
-  check_val_every_n_epoch: 2
+  max_steps: 6000              # more than fit in max_time on 2 CPU cores: the clock ends the run
+  max_time: "00:00:09:00"      # DD:HH:MM:SS; the cosine schedule anneals by this time (see lr_schedule)
+  check_val_every_n_epoch: null   # an epoch (3,264 windows) outlasts the time box:
+  val_check_interval: 1500         # validate (val/ scalars, TensorBoard panels) every 1500 steps
   num_sanity_val_steps: 0
   log_every_n_steps: 10
   gradient_clip_val: 5.0
@@ -59,6 +60,10 @@ model:
       box_positive_fraction: 0.5
       mask_head_channels: 32
       mask_rois_per_image: 8         # of up to 32 positives per frame (<= 6 objects): 1.33x faster steps
+      # The mask head also sees the frame's pixels (MaskDetailHead; +4% step time). Same config and
+      # time box, car / pedestrian sMOTSA 57.4 / 60.5 -> 72.9 / 72.7, MOTSP 83.1 / 79.3 -> 87.3 / 86.1:
+      # at stride 4 a 15-px-wide pedestrian covers four feature cells, the pixels give its edges.
+      mask_image_detail: true
       detections_per_img: 20
     loss_weights:
       loss_objectness: 1.0
@@ -95,11 +100,14 @@ data:
       gamma: 0.1
     # Scene variety is what the small model lacks most. On the same held-out scenes (car /
     # pedestrian sMOTSA): 12 train sequences beat 6 by +21 / +10; 36 x 20 frames beat 24 x 30 by
-    # +4.7 / +6.5; 48 x 20 beat 36 x 20 by +4.4 / +6.6. The last quarter (16 sequences, 828 car /
-    # 345 pedestrian masks) is val.
+    # +4.7 / +6.5; 48 x 20 beat 36 x 20 by +4.4 / +6.6; 192 x 20 beat 48 x 20 by +2.6 / +4.3 (mean
+    # over two val splits). Each train frame is seen about twice. 128x256 (the generator's design
+    # size) rather than 96x192: +0.3 / +2.3, mask IoU +2. The last 16 sequences (788 car / 300
+    # pedestrian masks) are val; generating all 208 takes about 25 s.
     generate_procedural:
-      sequences: 64
+      sequences: 208
+      val_sequences: 16
       frames: 20
-      height: 96
-      width: 192
+      height: 128
+      width: 256
       seed: 0

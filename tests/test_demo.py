@@ -11,6 +11,8 @@ from pathlib import Path
 import cv2
 import pytest
 
+from segtrack.data import SeqmapEntry, read_seqmap, write_seqmap
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -95,3 +97,13 @@ def test_demo_tunes_the_tracker_on_the_train_sequences(demo_out: tuple[Path, sub
     report = json.loads((out / "metrics.json").read_text())
     assert report["demo"]["tracker"]["car"]["score_threshold"] == tuned.classes[1].score_threshold
     assert "tune_s" in report["demo"]["seconds"]
+    assert [e.name for e in read_seqmap(out / "tune.seqmap")] == ["0000"]  # the one train sequence
+
+
+def test_tune_subset_keeps_the_first_train_sequences(tmp_path: Path) -> None:
+    from segtrack.commands.demo import _tune_subset
+
+    entries = [SeqmapEntry(f"{i:04d}", 0, 9) for i in range(5)]
+    write_seqmap(tmp_path / "train.seqmap", entries)
+    assert read_seqmap(_tune_subset(tmp_path / "train.seqmap", tmp_path / "a.seqmap", 3)) == entries[:3]
+    assert read_seqmap(_tune_subset(tmp_path / "train.seqmap", tmp_path / "b.seqmap", 32)) == entries

@@ -28,8 +28,9 @@ def _max_diff(a, b):
         dict(temporal="lstm", temporal_layers=2),
         dict(temporal="bilstm", association_source="mask", pono_stages=[2, 3]),
         dict(temporal="bilstm", layout="fpn", pono_mode="concat", pono_stages=[3]),
+        dict(temporal="bilstm", layout="fpn", association_source="mask", mask_image_detail=True),
     ],
-    ids=["none", "conv3d-pono", "lstm2", "bilstm-mask", "fpn-bilstm"],
+    ids=["none", "conv3d-pono", "lstm2", "bilstm-mask", "fpn-bilstm", "fpn-mask-detail"],
 )
 def test_scripted_equals_eager_and_survives_save_load(overrides, tmp_path):
     torch.manual_seed(0)

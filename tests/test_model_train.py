@@ -39,8 +39,9 @@ def window_targets(num_frames=T, shift=4):
         dict(temporal="bilstm", association_source="mask", pono_stages=[1, 2, 3]),
         dict(temporal="conv3d", temporal_layers=2, association_source="roi"),
         dict(temporal="lstm", temporal_layers=2, layout="fpn", pono_stages=[2], pono_mode="concat"),
+        dict(temporal="bilstm", layout="fpn", association_source="mask", mask_image_detail=True),
     ],
-    ids=["c4-bilstm-mask-pono", "c4-conv3d-roi", "fpn-lstm2-concat"],
+    ids=["c4-bilstm-mask-pono", "c4-conv3d-roi", "fpn-lstm2-concat", "fpn-bilstm-mask-detail"],
 )
 def test_training_step_returns_every_loss_and_gradients_reach_all_stages(overrides):
     torch.manual_seed(0)
@@ -61,6 +62,37 @@ def test_training_step_returns_every_loss_and_gradients_reach_all_stages(overrid
     assert grad_norm(model.temporal) > 0
     assert grad_norm(model.roi_heads.association_head) > 0
     assert grad_norm(model.roi_heads.mask_head) > 0 and grad_norm(model.rpn.head) > 0
+    if model.roi_heads.mask_detail is not None:
+        assert grad_norm(model.roi_heads.mask_detail) > 0
+
+
+def test_mask_detail_head_starts_as_identity_and_reads_only_the_pixels_inside_its_boxes():
+    from segtrack.models import MaskDetailHead
+
+    torch.manual_seed(3)
+    head = MaskDetailHead(4)
+    features = torch.rand(2, 4, 28, 28)  # non-negative, as after the mask head's ReLU
+    image = torch.rand(2, 3, 40, 60)
+    boxes = [torch.tensor([[5.0, 4.0, 20.0, 30.0]]), torch.tensor([[30.0, 10.0, 50.0, 25.0]])]
+    assert torch.equal(head(features, image, boxes), features)
+    torch.nn.init.normal_(head.conv_b.weight, std=0.1)
+    out = head(features, image, boxes)
+    outside = image.clone()
+    outside[0, :, 32:, :] = 0.0  # below frame 0's box (rows 4..30, plus the bilinear margin)
+    outside[1, :, :, :28] = 0.0  # left of frame 1's box
+    assert torch.allclose(head(features, outside, boxes), out)
+    inside = image.clone()
+    inside[0, :, 10:20, 8:16] = 1.0 - inside[0, :, 10:20, 8:16]
+    changed = head(features, inside, boxes)
+    assert not torch.allclose(changed[0], out[0]) and torch.allclose(changed[1], out[1])
+    # However negative the refinement gets, the mask head below keeps its gradient (no ReLU after
+    # the residual sum: a demo run once lost every mask to that).
+    torch.nn.init.zeros_(head.conv_b.weight)
+    torch.nn.init.constant_(head.conv_b.bias, -100.0)
+    features.requires_grad_(True)
+    refined = head(features, image, boxes)
+    (grad,) = torch.autograd.grad(refined.sum(), features)
+    assert refined.max() < 0 and torch.allclose(grad, torch.ones_like(grad))
 
 
 def test_mask_rois_per_image_caps_what_the_mask_head_sees():

@@ -8,6 +8,7 @@ from torchvision.ops import MultiScaleRoIAlign, roi_align
 
 from segtrack.data import read_mots_txt
 from segtrack.models import PyramidRoIAlign, mask_loss, paste_masks, project_masks
+from segtrack.models.roi_align import pool_rois, separable_roi_align
 
 
 def _real_masks(kitti_mots_dir, sequence="0019", frames=range(0, 200, 20), class_id=2, scale=0.5):
@@ -112,7 +113,42 @@ def test_mask_loss_is_low_for_the_projected_targets_and_high_for_their_inverse()
     assert none.item() == 0.0
 
 
-@pytest.mark.parametrize("fn", [paste_masks, project_masks])
+@pytest.mark.parametrize("output_size,sampling_ratio", [(7, 2), (14, 2), (5, 3)])
+def test_separable_roi_align_matches_torchvision_forward_and_backward(output_size, sampling_ratio):
+    torch.manual_seed(1)
+    feats = torch.randn(3, 5, 12, 20, requires_grad=True)
+    # inside, partly and wholly outside the map, tiny, touching the last row/column, an empty frame (2)
+    rois = torch.tensor([
+        [0, 3.0, 4.0, 30.0, 21.0], [1, -6.0, -3.0, 12.0, 9.0], [0, 70.0, 40.0, 95.0, 60.0],
+        [1, 10.0, 10.0, 10.5, 10.4], [0, 60.0, 30.0, 80.0, 48.0], [1, 0.0, 0.0, 80.0, 48.0],
+        [0, -40.0, -40.0, -30.0, -30.0],
+    ])
+    ours = separable_roi_align(feats, rois, output_size, 0.25, sampling_ratio)
+    ref = roi_align(feats, rois, [output_size, output_size], 0.25, sampling_ratio, True)
+    assert torch.allclose(ours, ref, atol=1e-5)
+    grad = torch.randn_like(ref)
+    (g_ours,) = torch.autograd.grad(ours, feats, grad)
+    (g_ref,) = torch.autograd.grad(ref, feats, grad)
+    assert torch.allclose(g_ours, g_ref, atol=1e-5)
+    assert separable_roi_align(feats, rois[:0], output_size, 0.25, sampling_ratio).shape == (0, 5, output_size, output_size)
+
+
+def test_pool_rois_uses_the_separable_form_only_for_small_trainable_cpu_maps(monkeypatch):
+    import segtrack.models.roi_align as module
+
+    calls = []
+    monkeypatch.setattr(module, "separable_roi_align", lambda *a: calls.append(a) or roi_align(a[0], a[1], [a[2], a[2]], a[3], a[4], True))
+    feats = torch.randn(1, 4, 8, 8)
+    rois = torch.tensor([[0, 1.0, 1.0, 20.0, 20.0]])
+    pool_rois(feats, rois, 7, 0.25, 2)  # no grad: torchvision's kernel
+    pool_rois(feats.requires_grad_(), rois, 7, 0.25, 0)  # adaptive sampling: torchvision's kernel
+    pool_rois(feats, rois, 7, 0.25, 2, max_elements=10)  # too large: torchvision's kernel
+    assert not calls
+    pool_rois(feats, rois, 7, 0.25, 2)
+    assert len(calls) == 1
+
+
+@pytest.mark.parametrize("fn", [paste_masks, project_masks, separable_roi_align, pool_rois])
 def test_functions_are_scriptable(fn):
     torch.jit.script(fn)
 

@@ -29,7 +29,7 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, SegTrackCLI
         "--model.init_args.tracker_config", str(REPO / "configs" / "tracker" / "default.yaml"),
         "--model.init_args.tracker_overrides", "{classes: {car: {score_threshold: 0.6}}}",
         "--trainer.max_epochs", "1", "--trainer.limit_train_batches", "2", "--trainer.limit_val_batches", "1",
-        "--trainer.max_time", "null", "--trainer.logger", "false", "--trainer.check_val_every_n_epoch", "1",
+        "--trainer.max_time", "null", "--trainer.logger", "false", "--trainer.check_val_every_n_epoch", "1", "--trainer.val_check_interval", "1.0",
         "--checkpoint_root", str(work / "ckpt"), "--run_name", "rt",
     ]
     with warnings.catch_warnings():

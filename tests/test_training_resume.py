@@ -32,7 +32,7 @@ TINY = [
     "--data.init_args.num_workers", "0",
     "--data.init_args.generate_procedural", "null",
     "--trainer.max_time", "null",
-    "--trainer.check_val_every_n_epoch", "1",
+    "--trainer.check_val_every_n_epoch", "1", "--trainer.val_check_interval", "1.0",
     "--trainer.limit_val_batches", "1",
     "--trainer.logger", "false",
 ]

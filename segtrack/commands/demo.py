@@ -35,6 +35,7 @@ DEFAULT_CONFIG = REPO_ROOT / "configs" / "demo.yaml"
 # --fast: every size cut to the bone; the numbers it prints mean nothing, the pipeline is checked.
 FAST_OVERRIDES: list[str] = [
     "--data.init_args.generate_procedural.sequences", "2",
+    "--data.init_args.generate_procedural.val_sequences", "1",
     "--data.init_args.generate_procedural.frames", "6",
     "--data.init_args.generate_procedural.height", "64",
     "--data.init_args.generate_procedural.width", "96",
@@ -43,6 +44,7 @@ FAST_OVERRIDES: list[str] = [
     "--trainer.max_epochs", "1",
     "--trainer.limit_train_batches", "2",
     "--trainer.check_val_every_n_epoch", "1",
+    "--trainer.val_check_interval", "1.0",
     "--last_every_n_steps", "0",
     "--model.init_args.network.base_width", "8",
     "--model.init_args.network.temporal_hidden", "8",
@@ -53,10 +55,21 @@ FAST_OVERRIDES: list[str] = [
 ]
 
 
-# Fewer candidates than `segtrack tune`'s defaults: the 48 train sequences (960 frames) are
-# tuned in about 46 s on 2 cores.
+# Fewer candidates than `segtrack tune`'s defaults, on the first 32 train sequences (640 frames
+# at 128x256, about 40 s on 2 cores): the tracker has a handful of knobs, more sequences only
+# cost time (48 took 55-85 s).
 DEMO_THRESHOLDS = (0.5, 0.7, 0.8, 0.85, 0.9, 0.94, 0.97)
 DEMO_DISTANCES = (0.5, 1.0, 2.0)
+DEMO_TUNE_SEQUENCES = 32
+
+
+def _tune_subset(train_seqmap: Path, out: Path, count: int) -> Path:
+    """The first ``count`` entries of ``train_seqmap``, written to ``out`` (all of them if fewer)."""
+    from segtrack.data import read_seqmap, write_seqmap
+
+    entries = read_seqmap(train_seqmap)
+    write_seqmap(out, entries[:count])
+    return out
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -160,6 +173,7 @@ def _first_frame_png(video: Path, target: Path, index: int) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from segtrack.data import read_seqmap
     from segtrack.inference import track_source
     from segtrack.inference.tune import tune_checkpoint
     from segtrack.metrics import evaluate_dirs, format_table, to_json
@@ -214,10 +228,13 @@ def run(args: argparse.Namespace) -> int:
 
         t0 = time.perf_counter()
         train_seqmap = Path(datamodule._seqmap(datamodule.train_seqmap))
-        print(f"segtrack demo: tuning the tracker on the train sequences ({train_seqmap.name})", file=sys.stderr)
-        tuned = tune_checkpoint(str(last), data_root, train_seqmap, window=datamodule.val_window,
+        tune_seqmap = _tune_subset(train_seqmap, tmp / "tune.seqmap", DEMO_TUNE_SEQUENCES)
+        print(f"segtrack demo: tuning the tracker on {len(read_seqmap(tune_seqmap))} train sequences "
+              f"({train_seqmap.name})", file=sys.stderr)
+        tuned = tune_checkpoint(str(last), data_root, tune_seqmap, window=datamodule.val_window,
                                 thresholds=DEMO_THRESHOLDS, distances=DEMO_DISTANCES)
-        atomic_write_text(tmp / "tracker.yaml", f"# segtrack demo: tuned on {train_seqmap}\n" + tuned.config.to_yaml())
+        atomic_write_text(tmp / "tracker.yaml", f"# segtrack demo: tuned on {train_seqmap} "
+                          f"(the sequences in tune.seqmap)\n" + tuned.config.to_yaml())
         atomic_write_text(tmp / "tune.json", json.dumps(tuned.to_dict(), indent=2) + "\n")
         timings["tune_s"] = time.perf_counter() - t0
 

@@ -30,6 +30,7 @@ from segtrack.models.roi_heads import (
     ClassAgnosticBoxPredictor,
     FPNBoxHead,
     FPNMaskHead,
+    MaskDetailHead,
     TrackRoIHeads,
 )
 from segtrack.models.rpn import IgnoreAwareRPN, ignore_fraction
@@ -87,7 +88,7 @@ def build_model(cfg: ModelConfig) -> SegTrackNet:
         anchors = AnchorGenerator(tuple((int(s),) for s in cfg.anchor_sizes), (ratios,) * len(cfg.anchor_sizes))
         levels = ["0", "1", "2", "3"]
         box_roi_pool = PyramidRoIAlign(levels, backbone.strides[:4], 7, 2)
-        box_head = FPNBoxHead(channels, 7, 1024)
+        box_head = FPNBoxHead(channels, 7, cfg.fpn_box_head_dim)
         mask_roi_pool = PyramidRoIAlign(levels, backbone.strides[:4], 14, 2)
         mask_head = FPNMaskHead(channels, cfg.mask_head_channels)
         relu_after_temporal = False  # FPN outputs are signed
@@ -126,6 +127,7 @@ def build_model(cfg: ModelConfig) -> SegTrackNet:
         ignore_overlap=cfg.ignore_overlap,
         triplet_margin=cfg.triplet_margin,
         mask_rois_per_image=cfg.mask_rois_per_image,
+        mask_detail=MaskDetailHead(cfg.mask_head_channels) if cfg.mask_image_detail else None,
     )
     transform = SegTrackTransform(cfg.min_size or 0, cfg.max_size or 0, cfg.size_divisible)
     model = SegTrackNet(
@@ -152,6 +154,7 @@ __all__ = [
     "FPNBackbone",
     "IgnoreAwareRPN",
     "LOSS_KEYS",
+    "MaskDetailHead",
     "ModelConfig",
     "NoTemporal",
     "PONO",
@@ -167,8 +170,8 @@ __all__ = [
     "build_model",
     "build_temporal",
     "ignore_fraction",
-    "mask_weighted_pool",
     "mask_loss",
+    "mask_weighted_pool",
     "moment_shortcut",
     "paste_masks",
     "pono",

@@ -73,10 +73,16 @@ class ModelConfig:
     box_bg_iou_thresh: float = 0.5
     box_batch_size_per_image: int = 64  # Track R-CNN samples 64 RoIs per image
     box_positive_fraction: float = 0.25
+    # FPN layout: width of the box head's two fully connected layers (torchvision/Detectron2: 1024)
+    fpn_box_head_dim: int = 1024
     mask_head_channels: int = 256
     # At most this many foreground RoIs per frame (a random subset) train the mask and association
     # heads; 0 = all of them (Mask R-CNN). On a CPU the mask branch's cost grows with the positives.
     mask_rois_per_image: int = 0
+    # The mask head also sees the frame's pixels (MaskDetailHead): a 28x28 RoIAlign of the input
+    # image is fused with the 28x28 mask features by two 3x3 convs, so mask edges can follow the
+    # object's edges below the finest feature stride. Off in Track R-CNN; the demo turns it on.
+    mask_image_detail: bool = False
     box_score_thresh: float = 0.05
     box_nms_thresh: float = 0.5
     detections_per_img: int = 100
@@ -112,6 +118,7 @@ class ModelConfig:
             "size_divisible": self.size_divisible,
             "detections_per_img": self.detections_per_img,
             "box_batch_size_per_image": self.box_batch_size_per_image,
+            "fpn_box_head_dim": self.fpn_box_head_dim,
             "rpn_batch_size_per_image": self.rpn_batch_size_per_image,
         }
         for name, value in positive.items():

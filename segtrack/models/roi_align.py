@@ -13,6 +13,8 @@ for both with the functions here (``tests/test_roi_align.py`` checks the round t
 
 - :class:`PyramidRoIAlign`: RoIAlign (``aligned=True``) over one or several feature levels with
   known strides; FPN level assignment as in the FPN paper (``k = floor(4 + log2(sqrt(wh) / 224))``).
+  Training on the CPU pools small maps with :func:`separable_roi_align` (same numbers, faster
+  backward pass).
 - :func:`project_masks`: gt masks -> ``[R, M, M]`` soft targets inside their RoIs.
 - :func:`mask_loss`: Mask R-CNN's per-class binary cross-entropy on those targets.
 - :func:`paste_masks`: ``[N, 1, M, M]`` box-frame probabilities -> ``[N, 1, H, W]`` image masks.
@@ -27,6 +29,73 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 from torchvision.ops import roi_align
+
+
+def _interpolation_matrix(lo: Tensor, hi: Tensor, size: int, output_size: int, sampling_ratio: int) -> Tensor:
+    """Per-RoI ``[R, output_size, size]`` weights along one axis: row ``p`` averages the bilinear
+    weights of the bin's ``sampling_ratio`` sample points (torchvision's ``aligned=True`` rules:
+    samples beyond ``[-1, size]`` count as 0, coordinates are clamped into the map)."""
+    r = lo.shape[0]
+    start = lo - 0.5
+    bin_size = (hi - 0.5 - start) / float(output_size)
+    g = torch.arange(output_size * sampling_ratio, device=lo.device, dtype=lo.dtype)
+    offsets = torch.div(g, sampling_ratio, rounding_mode="floor") + (torch.remainder(g, sampling_ratio) + 0.5) / float(sampling_ratio)
+    pos = start[:, None] + offsets[None, :] * bin_size[:, None]
+    valid = ((pos >= -1.0) & (pos <= float(size))).to(lo.dtype)
+    pos = pos.clamp(min=0.0)
+    low = pos.floor().to(torch.int64)
+    at_edge = low >= size - 1
+    low = torch.where(at_edge, torch.full_like(low, size - 1), low)
+    pos = torch.where(at_edge, low.to(pos.dtype), pos)
+    high = torch.where(at_edge, low, low + 1)
+    frac = pos - low.to(pos.dtype)
+    weights = torch.zeros((r, output_size * sampling_ratio, size), device=lo.device, dtype=lo.dtype)
+    weights.scatter_add_(2, low[:, :, None], ((1.0 - frac) * valid)[:, :, None])
+    weights.scatter_add_(2, high[:, :, None], (frac * valid)[:, :, None])
+    return weights.view(r, output_size, sampling_ratio, size).mean(dim=2)
+
+
+def separable_roi_align(features: Tensor, rois: Tensor, output_size: int, spatial_scale: float, sampling_ratio: int) -> Tensor:
+    """``torchvision.ops.roi_align(..., aligned=True)`` for ``sampling_ratio > 0``, as matrix products.
+
+    Bilinear sampling on a regular grid is separable: the pooled map of a RoI is
+    ``A_y @ F @ A_x^T`` with per-RoI interpolation matrices ``A_y [P, h]`` and ``A_x [P, w]``. Its
+    backward pass is two more matrix products instead of torchvision's serial scatter, 3-4x faster
+    on the CPU for the demo's maps (``bench/roi_align.py``), at the price of touching every column
+    of the map: use it for small maps only (:func:`pool_rois` decides).
+    """
+    t, c, h, w = features.shape
+    r = rois.shape[0]
+    out = torch.zeros((r, c, output_size, output_size), device=features.device, dtype=features.dtype)
+    if r == 0:
+        return out
+    boxes = rois[:, 1:].to(features.dtype) * spatial_scale
+    ay = _interpolation_matrix(boxes[:, 1], boxes[:, 3], h, output_size, sampling_ratio)
+    ax = _interpolation_matrix(boxes[:, 0], boxes[:, 2], w, output_size, sampling_ratio)
+    frame = rois[:, 0].to(torch.int64)
+    for i in range(t):
+        idx = torch.where(frame == i)[0]
+        n = idx.shape[0]
+        if n == 0:
+            continue
+        # [n * P, h] @ [h, c * w] -> [n, c, P, w] @ [n, 1, w, P] -> [n, c, P, P]
+        rows = (ay[idx].reshape(n * output_size, h) @ features[i].permute(1, 0, 2).reshape(h, c * w))
+        rows = rows.view(n, output_size, c, w).permute(0, 2, 1, 3)
+        out[idx] = torch.matmul(rows, ax[idx].transpose(1, 2)[:, None])
+    return out
+
+
+def pool_rois(
+    features: Tensor, rois: Tensor, output_size: int, spatial_scale: float, sampling_ratio: int,
+    max_elements: int = 1 << 24,
+) -> Tensor:
+    """RoIAlign (``aligned=True``): :func:`separable_roi_align` when training on the CPU with a
+    fixed ``sampling_ratio`` and an intermediate (RoIs x output_size x channels x width) of at most
+    ``max_elements`` (64 MB in float32), else torchvision's kernel."""
+    small = rois.shape[0] * output_size * features.shape[1] * features.shape[3] <= max_elements
+    if features.requires_grad and features.device.type == "cpu" and sampling_ratio > 0 and small:
+        return separable_roi_align(features, rois, output_size, spatial_scale, sampling_ratio)
+    return roi_align(features, rois, [output_size, output_size], spatial_scale, sampling_ratio, True)
 
 
 def boxes_to_rois(boxes: List[Tensor]) -> Tensor:
@@ -80,9 +149,8 @@ class PyramidRoIAlign(nn.Module):
 
     def forward(self, features: Dict[str, Tensor], boxes: List[Tensor], image_shapes: List[Tuple[int, int]]) -> Tensor:
         rois = boxes_to_rois(boxes)
-        size = [self.output_size, self.output_size]
         if len(self.featmap_names) == 1:
-            return roi_align(features[self.featmap_names[0]], rois, size, self.scales[0], self.sampling_ratio, True)
+            return pool_rois(features[self.featmap_names[0]], rois, self.output_size, self.scales[0], self.sampling_ratio)
         first = features[self.featmap_names[0]]
         result = torch.zeros(
             (rois.shape[0], first.shape[1], self.output_size, self.output_size), dtype=first.dtype, device=first.device
@@ -91,7 +159,7 @@ class PyramidRoIAlign(nn.Module):
         for i, name in enumerate(self.featmap_names):
             idx = torch.where(levels == i)[0]
             if idx.numel() > 0:
-                pooled = roi_align(features[name], rois[idx], size, self.scales[i], self.sampling_ratio, True)
+                pooled = pool_rois(features[name], rois[idx], self.output_size, self.scales[i], self.sampling_ratio)
                 result[idx] = pooled.to(result.dtype)
         return result
 

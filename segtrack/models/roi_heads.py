@@ -8,6 +8,8 @@ association head and shares conv5 between the box and mask branches in the C4 la
   box; the same 7x7 conv5 map -> two 2x2 stride-2 deconvs -> 28x28 mask features.
 - FPN: RoIAlign 7x7 -> two FC layers (torchvision `TwoMLPHead`) -> class + box; RoIAlign 14x14 ->
   four 3x3 convs (torchvision `MaskRCNNHeads`) -> one deconv -> 28x28 mask features.
+- Optional (`mask_image_detail`, either layout): `MaskDetailHead` fuses the 28x28 mask features
+  with the frame's pixels inside the RoI (`features["image"]`, put there by `SegTrackNet`).
 
 Box regression is class-agnostic (Track R-CNN): one 4-vector per RoI, repeated per class so
 torchvision's loss and post-processing apply unchanged (every class decodes the same box).
@@ -30,7 +32,7 @@ from torchvision.models.detection.roi_heads import RoIHeads, fastrcnn_loss, mask
 
 from segtrack.models.association import AssociationHead, batch_hard_triplet_loss, mask_weighted_pool
 from segtrack.models.backbone import Res5Head
-from segtrack.models.roi_align import mask_loss
+from segtrack.models.roi_align import boxes_to_rois, mask_loss, pool_rois
 from segtrack.models.rpn import ignore_fraction
 
 
@@ -90,6 +92,33 @@ class FPNMaskHead(nn.Module):
         return self.relu(self.up(self.convs(x)))
 
 
+class MaskDetailHead(nn.Module):
+    """Mask features [R, C, M, M] + the frame's pixels inside each RoI -> refined [R, C, M, M].
+
+    The pixels are a M x M RoIAlign of the (normalised) input frame at stride 1, i.e. finer than
+    any feature map: small objects (a 15-px-wide pedestrian covers four cells of the stride-4
+    level) get their mask edges from the image. ``f + conv_b(relu(conv_a([f, pixels])))`` with
+    ``conv_b`` zero-initialised, so the head starts as the identity. No ReLU after the sum: with
+    one, a run could push every sum below zero early on and the masks (and the mask-weighted
+    association vectors) never learned again (mask loss flat at 0.65 for a whole demo run).
+    """
+
+    def __init__(self, channels: int, image_channels: int = 3) -> None:
+        super().__init__()
+        self.conv_a = nn.Conv2d(channels + image_channels, channels, 3, padding=1)
+        self.conv_b = nn.Conv2d(channels, channels, 3, padding=1)
+        nn.init.kaiming_normal_(self.conv_a.weight, mode="fan_out", nonlinearity="relu")
+        nn.init.zeros_(self.conv_a.bias)
+        nn.init.zeros_(self.conv_b.weight)
+        nn.init.zeros_(self.conv_b.bias)
+
+    def forward(self, mask_features: Tensor, image: Tensor, boxes: List[Tensor]) -> Tensor:
+        size = mask_features.shape[-1]
+        pixels = pool_rois(image, boxes_to_rois(boxes).to(image.dtype), size, 1.0, 2).to(mask_features.dtype)
+        x = torch.relu(self.conv_a(torch.cat([mask_features, pixels], dim=1)))
+        return mask_features + self.conv_b(x)
+
+
 class ClassAgnosticBoxPredictor(nn.Module):
     """x [R, D] -> (class logits [R, num_classes], box deltas [R, 4 * num_classes], the same 4 per class)."""
 
@@ -137,6 +166,7 @@ class TrackRoIHeads(RoIHeads):
         ignore_overlap: float = 0.5,
         triplet_margin: float = 0.2,
         mask_rois_per_image: int = 0,
+        mask_detail: Optional[nn.Module] = None,
     ) -> None:
         super().__init__(
             box_roi_pool,
@@ -161,6 +191,7 @@ class TrackRoIHeads(RoIHeads):
         self.ignore_overlap = ignore_overlap
         self.triplet_margin = triplet_margin
         self.mask_rois_per_image = mask_rois_per_image
+        self.mask_detail = mask_detail
 
     def sample_rois(
         self, proposals: List[Tensor], targets: List[Dict[str, Tensor]]
@@ -197,14 +228,21 @@ class TrackRoIHeads(RoIHeads):
     def _mask_features(
         self, features: Dict[str, Tensor], boxes: List[Tensor], image_shapes: List[Tuple[int, int]], box_map: Tensor
     ) -> Tensor:
-        """Mask features [R, C, 28, 28]: from the conv5 map (C4) or a 14x14 RoIAlign (FPN)."""
+        """Mask features [R, C, 28, 28]: from the conv5 map (C4) or a 14x14 RoIAlign (FPN), refined
+        with the frame's pixels (``features["image"]``) when the heads have a mask detail head."""
         if self.mask_roi_pool is not None:
             x = self.mask_roi_pool(features, boxes, image_shapes)
         else:
             x = box_map
-        if self.mask_head is not None:
-            return self.mask_head(x)
-        raise RuntimeError("TrackRoIHeads needs a mask head")
+        if self.mask_head is None:
+            raise RuntimeError("TrackRoIHeads needs a mask head")
+        x = self.mask_head(x)
+        detail = self.mask_detail
+        if detail is not None:
+            if "image" not in features:
+                raise RuntimeError("TrackRoIHeads: the mask detail head needs features['image'] (the input frames)")
+            x = detail(x, features["image"], boxes)
+        return x
 
     def _mask_logits(self, mask_features: Tensor) -> Tensor:
         if self.mask_predictor is not None:

@@ -93,6 +93,7 @@ class SegTrackNet(nn.Module):
         features = self.backbone(image_list.tensors)
         features, new_state = self._temporal(features, state, keep)
         proposals, rpn_losses = self.rpn(image_list, features, targets)
+        features["image"] = image_list.tensors  # for the mask detail head (pools by level name otherwise)
         detections, head_losses = self.roi_heads(features, proposals, image_list.image_sizes, targets)
         losses: Dict[str, Tensor] = {}
         if self.training:
