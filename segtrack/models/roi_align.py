@@ -60,9 +60,10 @@ def separable_roi_align(features: Tensor, rois: Tensor, output_size: int, spatia
 
     Bilinear sampling on a regular grid is separable: the pooled map of a RoI is
     ``A_y @ F @ A_x^T`` with per-RoI interpolation matrices ``A_y [P, h]`` and ``A_x [P, w]``. Its
-    backward pass is two more matrix products instead of torchvision's serial scatter, 3-4x faster
-    on the CPU for the demo's maps (``bench/roi_align.py``), at the price of touching every column
-    of the map: use it for small maps only (:func:`pool_rois` decides).
+    backward pass is two more matrix products instead of torchvision's serial scatter: 3-4x faster
+    on the CPU for the demo's maps, 1.19x for its whole training step (``bench/train_step.py``),
+    at the price of touching every column of the map: use it for small maps only (:func:`pool_rois`
+    decides).
     """
     t, c, h, w = features.shape
     r = rois.shape[0]
