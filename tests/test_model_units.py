@@ -20,7 +20,7 @@ from segtrack.models import (
     moment_shortcut,
     pono,
 )
-from segtrack.models.resnet import Bottleneck, load_resnet_weights, read_resnet_weights
+from segtrack.models.resnet import Bottleneck, SubsampledConv1x1, load_resnet_weights, read_resnet_weights
 
 
 # --------------------------------------------------------------------------- PONO
@@ -83,6 +83,26 @@ def test_resnet_stage_channels_and_strides_with_base_width():
     feats = net(torch.rand(1, 3, 64, 96))
     assert [f.shape[1] for f in feats] == [8, 16, 32, 64] == net.out_channels
     assert [f.shape[2:] for f in feats] == [(16, 24), (8, 12), (4, 6), (2, 3)]
+
+
+@pytest.mark.parametrize("cin,cout,size", [(8, 16, (64, 96)), (3, 16, (17, 30)), (16, 32, (9, 9))])
+def test_subsampled_conv1x1_equals_the_strided_conv_also_channels_last(cin, cout, size):
+    torch.manual_seed(0)
+    conv = SubsampledConv1x1(cin, cout, 2)
+    x = torch.randn(3, cin, *size, requires_grad=True)
+    y = conv(x)
+    reference = torch.nn.functional.conv2d(x, conv.weight, stride=2)
+    assert y.shape == reference.shape and torch.allclose(y, reference, atol=1e-6)
+    # torch 2.14.1's strided 1x1 kernel crashes in this backward pass (8 -> 16, 3 -> 16 channels)
+    conv_cl = SubsampledConv1x1(cin, cout, 2).to(memory_format=torch.channels_last)
+    conv_cl.load_state_dict(conv.state_dict())
+    x_cl = x.detach().contiguous(memory_format=torch.channels_last).requires_grad_()
+    y_cl = conv_cl(x_cl)
+    y_cl.square().sum().backward()
+    y.square().sum().backward()
+    assert torch.allclose(y_cl, y, atol=1e-6)
+    assert torch.allclose(x_cl.grad, x.grad, atol=1e-5) and torch.allclose(conv_cl.weight.grad, conv.weight.grad, atol=1e-4)
+    assert isinstance(ResNet(18, base_width=8, norm="group").layer2[0].downsample[0], SubsampledConv1x1)
 
 
 def test_zero_init_residual_starts_blocks_as_identity():
@@ -222,6 +242,8 @@ def test_ignore_fraction_counts_covered_pixels():
     boxes = torch.tensor([[0.0, 0.0, 10.0, 10.0], [5.0, 0.0, 15.0, 10.0], [12.0, 2.0, 20.0, 8.0], [-10.0, 0, 4.0, 4.0]])
     frac = ignore_fraction(boxes, mask)
     assert frac.tolist() == pytest.approx([1.0, 0.5, 0.0, 1.0])
+    empty = ignore_fraction(boxes, torch.zeros_like(mask))  # the shortcut for frames without ignore pixels
+    assert empty.tolist() == [0.0] * 4 and empty.dtype == boxes.dtype
 
 
 def test_rpn_excludes_negatives_inside_ignore_regions():

@@ -226,3 +226,62 @@ def test_train_py_missing_pretrained_file_is_a_one_line_error(tmp_path: Path, ca
     assert f"train.py: error: model.init_args.pretrained_backbone: {missing} not found" in err
     assert "Traceback" not in err
     assert not (tmp_path / "ckpt").exists() or not any((tmp_path / "ckpt").rglob("*.ckpt"))
+
+
+def test_channels_last_training_computes_the_same_losses_and_gradients() -> None:
+    from test_model_train import window_targets
+
+    net = {"backbone_depth": 18, "base_width": 8, "norm": "group", "layout": "fpn", "temporal": "bilstm",
+           "fpn_channels": 16, "mask_head_channels": 8, "mask_image_detail": True}
+    plain = SegTrackModule(network=net)
+    fast = SegTrackModule(network=net, channels_last=True)
+    fast.load_state_dict(plain.state_dict())
+    fast.setup("fit")
+    weights = [p for p in fast.net.parameters() if p.dim() == 4 and p.shape[1] > 1 and p.shape[2] > 1]
+    assert weights and all(p.is_contiguous(memory_format=torch.channels_last) for p in weights)
+    assert not fast.net.backbone.resnet_parts()["conv1"].weight.is_contiguous()
+    torch.manual_seed(0)
+    images = torch.rand(2, 3, 64, 96)
+    results = []
+    for module in (plain, fast):
+        module.train()
+        torch.manual_seed(1)  # the RPN / RoI samplers draw the same samples
+        losses = module._window_losses([(images, window_targets(), {})])
+        sum(losses.values()).backward()
+        results.append((losses, {n: p.grad.clone() for n, p in module.net.named_parameters() if p.grad is not None}))
+    (losses_a, grads_a), (losses_b, grads_b) = results
+    for name in losses_a:
+        assert losses_b[name].item() == pytest.approx(losses_a[name].item(), rel=1e-4, abs=1e-5), name
+    assert grads_a.keys() == grads_b.keys()
+    for name, grad in grads_a.items():  # float rounding differs between the layouts' kernels
+        assert (grads_b[name] - grad).norm() <= 1e-3 * grad.norm() + 1e-6, name
+
+
+def test_cpu_training_uses_fused_adam_and_resume_gives_moments_their_parameters_layout() -> None:
+    import copy
+    from types import SimpleNamespace
+
+    module = SegTrackModule(network=TINY_NET, optimizer="adam", lr=0.1)
+    module._trainer = SimpleNamespace(estimated_stepping_batches=10, precision="32-true", max_time=None)
+    opt = module.configure_optimizers()["optimizer"]
+    assert opt.defaults["fused"] is True
+    module._trainer.precision = "16-mixed"  # fp16 AMP: fused optimisers unscale themselves, no clipping
+    assert not module.configure_optimizers()["optimizer"].defaults["fused"]
+    # a moment saved contiguous, restored for a channels-last parameter (or the other way round):
+    # the fused kernel would pair elements by memory order, so on_train_start re-lays it out
+    param = torch.nn.Parameter(torch.randn(4, 3, 2, 5).contiguous(memory_format=torch.channels_last))
+    twin = torch.nn.Parameter(param.detach().contiguous())
+    adam, reference = torch.optim.Adam([param], lr=0.1, fused=True), torch.optim.Adam([twin], lr=0.1, fused=True)
+    grad = torch.randn(4, 3, 2, 5)
+    for p, o in ((param, adam), (twin, reference)):
+        p.grad = torch.empty_like(p).copy_(grad)  # autograd gives a gradient its parameter's layout
+        o.step()
+    adam.load_state_dict(copy.deepcopy(reference.state_dict()))  # as from a file: no shared tensors
+    assert adam.state[param]["exp_avg"].stride() != param.stride()
+    module._trainer = SimpleNamespace(optimizers=[adam])
+    module.on_train_start()
+    assert adam.state[param]["exp_avg"].stride() == param.stride()
+    for p, o in ((param, adam), (twin, reference)):
+        p.grad = torch.empty_like(p).copy_(grad)  # autograd gives a gradient its parameter's layout
+        o.step()
+    assert torch.allclose(param, twin, atol=1e-6)

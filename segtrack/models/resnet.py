@@ -49,8 +49,28 @@ def _conv3x3(cin: int, cout: int, stride: int = 1) -> nn.Conv2d:
     return nn.Conv2d(cin, cout, 3, stride=stride, padding=1, bias=False)
 
 
+class SubsampledConv1x1(nn.Conv2d):
+    """A 1x1 conv of stride `s` as `s`-subsampling then a stride-1 1x1 conv: the same output.
+
+    torch 2.14.1's oneDNN kernel aborts or segfaults in the backward pass of a channels-last 1x1
+    stride-2 conv with few input channels (3 -> 16, 4 -> 8, 8 -> 16 crash; 16 -> 32 does not), which
+    training in channels-last (`SegTrackModule(channels_last=True)`) would hit in the downsample
+    shortcut of small ResNets. This form never calls that kernel. Parameters as `nn.Conv2d`'s
+    (`weight` [cout, cin, 1, 1]), so checkpoints and ImageNet weights load unchanged.
+    """
+
+    def __init__(self, cin: int, cout: int, stride: int) -> None:
+        super().__init__(cin, cout, 1, bias=False)
+        self.subsample = stride
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self._conv_forward(x[:, :, :: self.subsample, :: self.subsample], self.weight, self.bias)
+
+
 def _conv1x1(cin: int, cout: int, stride: int = 1) -> nn.Conv2d:
-    return nn.Conv2d(cin, cout, 1, stride=stride, bias=False)
+    if stride > 1:
+        return SubsampledConv1x1(cin, cout, stride)
+    return nn.Conv2d(cin, cout, 1, bias=False)
 
 
 class BasicBlock(nn.Module):

@@ -20,8 +20,14 @@ def ignore_fraction(boxes: Tensor, ignore_mask: Tensor) -> Tensor:
 
     boxes: Float[N, 4] x1y1x2y2 in pixels of `ignore_mask`'s frame; ignore_mask: UInt8/Bool[H, W]
     (non-zero = ignore). Returns Float[N] in [0, 1]; boxes of zero clipped area give 0.
-    One summed-area table per frame, four lookups per box.
     """
+    if not bool(ignore_mask.any()):  # no ignore pixels (every procedural frame): no table needed
+        return torch.zeros((boxes.shape[0],), dtype=boxes.dtype, device=boxes.device)
+    return summed_area_ignore_fraction(boxes, ignore_mask)
+
+
+def summed_area_ignore_fraction(boxes: Tensor, ignore_mask: Tensor) -> Tensor:
+    """`ignore_fraction` by one summed-area table per frame and four lookups per box (any mask)."""
     height, width = ignore_mask.shape[0], ignore_mask.shape[1]
     table = torch.zeros((height + 1, width + 1), dtype=torch.float64, device=boxes.device)
     table[1:, 1:] = (ignore_mask.to(boxes.device) != 0).to(torch.float64).cumsum(0).cumsum(1)

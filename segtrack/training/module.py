@@ -84,6 +84,9 @@ class SegTrackModule(LightningModule):
         num_val_panels: validation frames drawn into TensorBoard image panels.
         iou_rule: evaluation matching rule (``trackeval``: IoU >= 0.5, ``mots_tools``: > 0.5).
         val_loss: also compute the training losses on val windows (``val/loss``; costs a second pass).
+        channels_last: train with the network's weights and frames in channels-last (NHWC) memory
+            layout, which oneDNN's CPU convolutions run faster (the demo's training step 1.12x,
+            ``bench/train_step.py``). A speed option only: the same arithmetic, checkpoints as usual.
     """
 
     def __init__(
@@ -106,6 +109,7 @@ class SegTrackModule(LightningModule):
         num_val_panels: int = 4,
         iou_rule: str = "trackeval",
         val_loss: bool = False,
+        channels_last: bool = False,
     ) -> None:
         super().__init__()
         from segtrack.models import ModelConfig, build_model
@@ -169,10 +173,28 @@ class SegTrackModule(LightningModule):
     def forward(self, images: torch.Tensor, targets: Optional[list[dict[str, torch.Tensor]]] = None) -> Any:
         return self.net(images, targets)
 
+    def setup(self, stage: str) -> None:
+        # before the strategy moves the model, wraps it (DDP) and builds the optimiser
+        if stage == "fit" and self.hparams.get("channels_last", False):
+            self.net.to(memory_format=torch.channels_last)
+
+    def on_train_start(self) -> None:
+        # A resumed run restores the optimiser's moments in the memory layout they were saved in
+        # (channels-last or not); the fused Adam kernel walks parameter, gradient and moments in
+        # memory order and silently mixes elements when their layouts differ. Give every moment
+        # its parameter's layout.
+        for optimizer in self.trainer.optimizers:
+            for param, state in optimizer.state.items():
+                for key, value in state.items():
+                    if isinstance(value, torch.Tensor) and value.shape == param.shape and value.stride() != param.stride():
+                        state[key] = torch.empty_like(param, dtype=value.dtype).copy_(value)
+
     def _window_losses(self, batch: list[Window]) -> dict[str, torch.Tensor]:
         """Raw losses averaged over the windows of the batch (one network call per window)."""
         totals: dict[str, torch.Tensor] = {}
         for images, targets, _info in batch:
+            if self.hparams.get("channels_last", False):
+                images = images.contiguous(memory_format=torch.channels_last)
             losses, _ = self.net(images, targets)
             for name, value in losses.items():
                 totals[name] = totals[name] + value if name in totals else value
@@ -288,13 +310,25 @@ class SegTrackModule(LightningModule):
         trainer = self._trainer if hasattr(self, "_trainer") else None
         return _timer_progress(trainer) if trainer is not None else 0.0
 
+    def _use_fused_adam(self, params: list[torch.nn.Parameter]) -> Optional[bool]:
+        """Adam's fused kernel when training on the CPU: one kernel for all tensors instead of a loop
+        over them; for the demo's 116 tensors the optimiser step takes 3.2 instead of 14.2 ms and the
+        whole training step is 1.06x faster (``bench/train_step.py``). Elsewhere torch's default
+        (foreach on CUDA); not under fp16 mixed precision, where a fused optimiser unscales
+        internally and Lightning then refuses gradient clipping."""
+        precision = str(getattr(self.trainer, "precision", "32")) if self._trainer is not None else "32"
+        if precision.startswith("16") or not params:
+            return None
+        return True if all(p.device.type == "cpu" and p.dtype == torch.float32 for p in params) else None
+
     def configure_optimizers(self) -> Any:
         hp = self.hparams
         params = [p for p in self.net.parameters() if p.requires_grad]
+        fused = self._use_fused_adam(params)
         if hp.optimizer == "adam":
-            opt: torch.optim.Optimizer = torch.optim.Adam(params, lr=hp.lr, weight_decay=hp.weight_decay)
+            opt: torch.optim.Optimizer = torch.optim.Adam(params, lr=hp.lr, weight_decay=hp.weight_decay, fused=fused)
         elif hp.optimizer == "adamw":
-            opt = torch.optim.AdamW(params, lr=hp.lr, weight_decay=hp.weight_decay)
+            opt = torch.optim.AdamW(params, lr=hp.lr, weight_decay=hp.weight_decay, fused=fused)
         else:
             opt = torch.optim.SGD(params, lr=hp.lr, momentum=hp.momentum, weight_decay=hp.weight_decay)
         total_steps = max(1, int(self.trainer.estimated_stepping_batches)) if self.trainer is not None else 1
