@@ -93,9 +93,10 @@ def test_demo_tunes_the_tracker_on_the_train_sequences(demo_out: tuple[Path, sub
     out, _ = demo_out
     tuned = TrackerConfig.from_yaml(out / "tracker.yaml")
     trials = json.loads((out / "tune.json").read_text())["trials"]
-    assert {t["option"] for t in trials} == {"score_threshold", "max_embedding_distance"}
+    assert {t["option"] for t in trials} == {"score_threshold", "max_embedding_distance", "overlap_priority"}
     report = json.loads((out / "metrics.json").read_text())
     assert report["demo"]["tracker"]["car"]["score_threshold"] == tuned.classes[1].score_threshold
+    assert report["demo"]["tracker"]["overlap_priority"] == tuned.overlap_priority
     assert "tune_s" in report["demo"]["seconds"]
     assert [e.name for e in read_seqmap(out / "tune.seqmap")] == ["0000"]  # the one train sequence
 

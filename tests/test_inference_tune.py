@@ -42,6 +42,49 @@ class SquareWithClutterNet(torch.nn.Module):
         return dets, []
 
 
+class OccludedPairNet(torch.nn.Module):
+    """Two cars whose box-filling masks overlap: a far one (rows 4-16, score 0.95) behind a near one
+    lower in the frame (rows 12-28, score 0.9); what is annotated is the far car's visible part."""
+
+    FAR, NEAR = (10, 4, 40, 16), (24, 12, 56, 28)
+
+    def stream(self, images: torch.Tensor, state: list[torch.Tensor], keep: int):
+        dets = []
+        for img in images:
+            masks = torch.zeros(2, 1, img.shape[1], img.shape[2])
+            for k, (x1, y1, x2, y2) in enumerate((self.FAR, self.NEAR)):
+                masks[k, 0, y1:y2, x1:x2] = 1.0
+            dets.append({"boxes": torch.tensor([self.FAR, self.NEAR], dtype=torch.float32), "labels": torch.tensor([1, 1]),
+                         "scores": torch.tensor([0.95, 0.9]), "masks": masks, "embeddings": torch.eye(2, 8) * 5.0})
+        return dets, []
+
+
+def test_tuning_picks_the_overlap_priority_that_matches_the_occlusion(tmp_path: Path) -> None:
+    from test_inference_runner import H, W
+
+    root = tmp_path / "ds"
+    write_square_folder(root / "image_02" / "0000", range(5))
+    far, near = np.zeros((H, W), np.uint8), np.zeros((H, W), np.uint8)
+    x1, y1, x2, y2 = OccludedPairNet.NEAR
+    near[y1:y2, x1:x2] = 1
+    x1, y1, x2, y2 = OccludedPairNet.FAR
+    far[y1:y2, x1:x2] = 1
+    far[near > 0] = 0  # the near car hides part of the far one
+    (root / "instances_txt").mkdir(parents=True)
+    write_mots_txt(root / "instances_txt" / "0000.txt",
+                   [MotsObject(f, 1000 + k, CAR, H, W, encode_mask(m)) for f in range(5) for k, m in ((1, far), (2, near))])
+    collector, _ = collect_detections(OccludedPairNet(), root, window=5, model_config=FakeConfig(temporal="none"))
+    base = TrackerConfig.from_dict(LOW_TRACKER)
+    result = tune_tracker(collector, root, base, thresholds=[], distances=[], overlap_priorities=["score", "nearest"])
+    trials = {t["value"]: t for t in result.trials if t["option"] == "overlap_priority"}
+    assert set(trials) == {"score", "nearest"} and {t["class"] for t in trials.values()} == {"all"}
+    assert result.config.overlap_priority == "nearest"
+    assert trials["nearest"]["sMOTSA"] > trials["score"]["sMOTSA"]
+    assert result.after["car"] == pytest.approx(100.0) and result.before["car"] < 100.0
+    with pytest.raises(ValueError, match="overlap_priorities must be some of"):
+        tune_tracker(collector, root, base, overlap_priorities=["depth"])
+
+
 def write_labelled_squares(root: Path, sequences: dict[str, int]) -> Path:
     for name, frames in sequences.items():
         write_square_folder(root / "image_02" / name, range(frames))
@@ -87,10 +130,11 @@ def test_cli_tunes_a_checkpoint_on_procedural_data_and_track_reads_the_yaml(tmp_
     out = tmp_path / "tracker.yaml"
     argv = ["tune", "--checkpoint", str(ckpt), "--root", str(root), "--seqmap", str(root / "seqmaps" / "train.seqmap"),
             "--out", str(out), "--thresholds", "0.0,0.5", "--distances", "1,100", "--window", "3",
+            "--overlap-priorities", "score,nearest",
             "--json", str(tmp_path / "trials.json")]
     assert main(argv) == 0
     printed = capsys.readouterr().out
-    assert "score_threshold" in printed and f"wrote {out}" in printed
+    assert "score_threshold" in printed and f"wrote {out}" in printed and "overlap_priority" in printed
     tuned = TrackerConfig.from_yaml(out)
     assert tuned.classes[CAR].score_threshold in (0.0, 0.5)
     assert out.read_text().startswith("# segtrack tune:")
@@ -105,6 +149,7 @@ def test_cli_tunes_a_checkpoint_on_procedural_data_and_track_reads_the_yaml(tmp_
     [
         (["--thresholds", "0.5,abc"], "comma-separated numbers"),
         (["--thresholds", "", "--distances", ""], "nothing to tune"),
+        (["--overlap-priorities", "score,depth"], "--overlap-priorities: expected some of score,nearest"),
         (["--device", "tpu"], "--device"),
     ],
 )

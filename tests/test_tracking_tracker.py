@@ -225,6 +225,18 @@ def test_output_masks_disjoint_by_score() -> None:
     assert by_class[CAR].mask.sum() == 100 - 5 * 5
 
 
+def test_output_masks_disjoint_by_nearest_box_bottom() -> None:
+    # a far car (box ends at y=10, higher score) overlapped by a near car lower in the frame
+    far, near = det(CAR, (0, 0, 12, 10), A, score=0.99), det(CAR, (6, 4, 20, 16), B, score=0.6)
+    by_score = {tuple(int(v) for v in o.box): o.mask.sum() for o in Tracker(config()).update(frame(far, near))}
+    nearest = Tracker(config(overlap_priority="nearest")).update(frame(far, near))
+    by_depth = {tuple(int(v) for v in o.box): o.mask.sum() for o in nearest}
+    assert by_score == {(0, 0, 12, 10): 120, (6, 4, 20, 16): 14 * 12 - 6 * 6}
+    assert by_depth == {(0, 0, 12, 10): 120 - 6 * 6, (6, 4, 20, 16): 14 * 12}  # the lower box keeps its pixels
+    with pytest.raises(ValueError, match="overlap_priority: expected one of \\['score', 'nearest'\\]"):
+        config(overlap_priority="depth")
+
+
 def test_object_swallowed_by_overlap_is_not_output() -> None:
     tracker = Tracker(config())
     out = tracker.update(frame(det(CAR, (0, 0, 10, 10), A, score=0.99), det(CAR, (2, 2, 5, 5), B, score=0.6)))

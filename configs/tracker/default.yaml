@@ -25,3 +25,6 @@ mask_iou_weight: 0.0      # w in (1 - w) * cost + w * (1 - mask IoU with the tra
 std_weight_position: 0.1
 std_weight_velocity: 0.05
 std_weight_aspect: 0.2
+# Who keeps a pixel two output masks claim: score (the higher-scoring detection, Track R-CNN) or
+# nearest (the box reaching lowest in the frame: the nearer object on a ground plane).
+overlap_priority: score

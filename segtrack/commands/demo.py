@@ -3,7 +3,8 @@
 1. generates the procedural dataset (KITTI MOTS layout) into ``OUT/data``;
 2. trains ``configs/demo.yaml`` (the paper's model, shrunk) with checkpoints in
    ``OUT/checkpoints/demo/`` and TensorBoard logs in ``OUT/tensorboard/``;
-3. tunes the tracker's per-class score thresholds and embedding distances on the *train*
+3. tunes the tracker's per-class score thresholds and embedding distances, and which of two
+   overlapping masks keeps the pixels (``overlap_priority``), on the *train*
    sequences (``segtrack tune``; written to ``OUT/tracker.yaml``, the trials to
    ``OUT/tune.json``), never on val;
 4. tracks the val sequences with the trained checkpoint and that tracker (``OUT/tracks/<seq>.txt``,
@@ -60,6 +61,7 @@ FAST_OVERRIDES: list[str] = [
 # cost time (48 took 55-85 s).
 DEMO_THRESHOLDS = (0.5, 0.7, 0.8, 0.85, 0.9, 0.94, 0.97)
 DEMO_DISTANCES = (0.5, 1.0, 2.0)
+DEMO_OVERLAP_PRIORITIES = ("score", "nearest")
 DEMO_TUNE_SEQUENCES = 32
 
 
@@ -232,7 +234,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"segtrack demo: tuning the tracker on {len(read_seqmap(tune_seqmap))} train sequences "
               f"({train_seqmap.name})", file=sys.stderr)
         tuned = tune_checkpoint(str(last), data_root, tune_seqmap, window=datamodule.val_window,
-                                thresholds=DEMO_THRESHOLDS, distances=DEMO_DISTANCES)
+                                thresholds=DEMO_THRESHOLDS, distances=DEMO_DISTANCES,
+                                overlap_priorities=DEMO_OVERLAP_PRIORITIES)
         atomic_write_text(tmp / "tracker.yaml", f"# segtrack demo: tuned on {train_seqmap} "
                           f"(the sequences in tune.seqmap)\n" + tuned.config.to_yaml())
         atomic_write_text(tmp / "tune.json", json.dumps(tuned.to_dict(), indent=2) + "\n")
@@ -265,8 +268,9 @@ def run(args: argparse.Namespace) -> int:
             "seconds": {k: round(v, 1) for k, v in timings.items()},
             "tracking_fps": round(float(summary["fps"]), 2),
             "threads": threads,
-            "tracker": {name: {k: cc[k] for k in ("score_threshold", "max_embedding_distance")}
-                        for name, cc in tuned.config.to_dict()["classes"].items()},
+            "tracker": {**{name: {k: cc[k] for k in ("score_threshold", "max_embedding_distance")}
+                           for name, cc in tuned.config.to_dict()["classes"].items()},
+                        "overlap_priority": tuned.config.overlap_priority},
         }
         atomic_write_text(tmp / "metrics.json", to_json(report_with_demo))
     print(format_table(report, per_sequence=False))

@@ -31,6 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"candidate score thresholds (default {','.join(map(str, DEFAULT_THRESHOLDS))}; '' keeps the base)")
     parser.add_argument("--distances", type=number_list, default=list(DEFAULT_DISTANCES), metavar="LIST",
                         help=f"candidate max embedding distances (default {','.join(map(str, DEFAULT_DISTANCES))}; '' keeps the base)")
+    parser.add_argument("--overlap-priorities", type=lambda text: [v for v in text.split(",") if v], default=[],
+                        metavar="LIST", help="candidate overlap_priority values, e.g. score,nearest (default: keep the base's)")
     parser.add_argument("--window", type=positive_int, default=None, metavar="T", help="frames per network window (default 8)")
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
     parser.add_argument("--input-size", type=image_size, default=None, metavar="HxW", help="network input size (default: from the checkpoint's config)")
@@ -44,7 +46,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def format_trials(result) -> str:
     lines = [f"{'class':<11} {'option':<23} {'value':>6} {'sMOTSA':>7} {'MOTSA':>7} {'MOTSP':>7} {'TP':>5} {'FP':>5} {'FN':>5} {'IDS':>4}"]
     for t in result.trials:
-        lines.append(f"{t['class']:<11} {t['option']:<23} {t['value']:>6.3g} {t['sMOTSA']:>7.2f} {t['MOTSA']:>7.2f} "
+        value = t["value"] if isinstance(t["value"], str) else f"{t['value']:.3g}"
+        lines.append(f"{t['class']:<11} {t['option']:<23} {value:>6} {t['sMOTSA']:>7.2f} {t['MOTSA']:>7.2f} "
                      f"{t['MOTSP']:>7.2f} {t['TP']:>5} {t['FP']:>5} {t['FN']:>5} {t['IDS']:>4}")
     return "\n".join(lines)
 
@@ -62,13 +65,18 @@ def run(args: argparse.Namespace) -> int:
             raise CommandError(f"{path}: is a folder; expected a file name to write")
     if not Path(args.checkpoint).is_file():
         raise FileNotFoundError(f"--checkpoint {args.checkpoint}: file not found")
-    if not args.thresholds and not args.distances:
-        raise CommandError("--thresholds and --distances are both empty: nothing to tune")
+    from segtrack.tracking.config import OVERLAP_PRIORITIES
+
+    bad = [v for v in args.overlap_priorities if v not in OVERLAP_PRIORITIES]
+    if bad:
+        raise CommandError(f"--overlap-priorities: expected some of {','.join(OVERLAP_PRIORITIES)}, got {bad[0]!r}")
+    if not args.thresholds and not args.distances and not args.overlap_priorities:
+        raise CommandError("--thresholds, --distances and --overlap-priorities are all empty: nothing to tune")
     device = checked_device(args.device)
     result = tune_checkpoint(
         args.checkpoint, args.root, args.seqmap, tracker_config=args.tracker, thresholds=args.thresholds,
         distances=args.distances, window=args.window, device=device, input_size=args.input_size,
-        max_frames=args.max_frames, iou_rule=args.iou_rule,
+        max_frames=args.max_frames, iou_rule=args.iou_rule, overlap_priorities=args.overlap_priorities,
     )
     header = (f"# segtrack tune: {args.checkpoint} on {args.root}"
               f"{' (' + str(args.seqmap) + ')' if args.seqmap else ''}, {result.frames} frames\n"
@@ -80,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
     chosen = ", ".join(
         f"{name}: score_threshold {cc['score_threshold']}, max_embedding_distance {cc['max_embedding_distance']}"
         for name, cc in result.config.to_dict()["classes"].items()
-    )
+    ) + f", overlap_priority {result.config.overlap_priority}"
     print(f"wrote {out} ({chosen}); sMOTSA on the tuning sequences: "
           + ", ".join(f"{c} {result.before[c]:.2f} -> {result.after[c]:.2f}" for c in result.after), file=sys.stdout)
     return 0

@@ -6,8 +6,9 @@ false positives highly), and the embedding distance on its embedding scale. :fun
 runs the network once over the sequences (:func:`collect_detections`), then, for each class in
 turn, runs the tracker and the evaluator once per candidate value and keeps the value with the
 best sMOTSA for that class (coordinate ascent: score thresholds first, then embedding distances,
-each with the other class's values fixed). A candidate replaces the current value only if it
-scores strictly better, so ties keep the base config's value.
+each with the other class's values fixed), and last, if candidates are given, the global
+``overlap_priority`` by the mean sMOTSA of both classes. A candidate replaces the current value
+only if it scores strictly better, so ties keep the base config's value.
 
 Tune on training sequences and report on held-out ones: values picked on the evaluation split
 flatter the model. ``segtrack tune`` wraps this (see ``segtrack tune --help``).
@@ -32,6 +33,7 @@ from segtrack.inference.runner import (
 from segtrack.inference.sources import open_sources
 from segtrack.inference.windows import check_window
 from segtrack.tracking import TrackerConfig
+from segtrack.tracking.config import OVERLAP_PRIORITIES
 from segtrack.training.validation import CompactDetections, DetectionCollector, track_and_evaluate
 
 DEFAULT_THRESHOLDS: tuple[float, ...] = (0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.94, 0.97, 0.99)
@@ -45,7 +47,8 @@ class TuneResult:
 
     ``trials``: one dict per tracker run: ``class``, ``option`` (``score_threshold`` or
     ``max_embedding_distance``), ``value``, and that class's ``sMOTSA``, ``MOTSA``, ``MOTSP``,
-    ``IDS``, ``TP``, ``FP``, ``FN``. ``before``/``after``: per-class sMOTSA of the base config and
+    ``IDS``, ``TP``, ``FP``, ``FN``; for ``option`` ``overlap_priority``, ``class`` is ``all``,
+    the ratios are the classes' means and the counts their sums. ``before``/``after``: per-class sMOTSA of the base config and
     of the tuned one.
     """
 
@@ -110,6 +113,19 @@ def _score(metrics: dict[str, Any]) -> float:
     return float(metrics["sMOTSA"]) if metrics.get("sMOTSA") is not None else -math.inf
 
 
+def _all_classes_metrics(report: dict[str, Any]) -> dict[str, Any]:
+    """Both classes at once: mean sMOTSA / MOTSA / MOTSP, summed counts (None if a class has none)."""
+    per_class = [_class_metrics(report, c) for c in TUNED_CLASSES]
+    out: dict[str, Any] = {}
+    for key in ("sMOTSA", "MOTSA", "MOTSP", "IDS", "TP", "FP", "FN"):
+        values = [m[key] for m in per_class]
+        if any(v is None for v in values):
+            out[key] = None
+        else:
+            out[key] = sum(values) / len(values) if key in ("sMOTSA", "MOTSA", "MOTSP") else sum(values)
+    return out
+
+
 def tune_tracker(
     collector: DetectionCollector,
     root: str | os.PathLike,
@@ -117,15 +133,21 @@ def tune_tracker(
     thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
     distances: Sequence[float] = DEFAULT_DISTANCES,
     iou_rule: str = "trackeval",
+    overlap_priorities: Sequence[str] = (),
 ) -> TuneResult:
     """Pick each class's ``score_threshold`` (from ``thresholds``), then ``max_embedding_distance``
-    (from ``distances``; empty = keep the base value) by sMOTSA on the collected sequences."""
+    (from ``distances``; empty = keep the base value) by sMOTSA on the collected sequences, then
+    ``overlap_priority`` (from ``overlap_priorities``, e.g. ``("score", "nearest")``; empty = keep
+    the base value) by the mean sMOTSA of both classes."""
     if len(collector) == 0:
         raise ValueError("tune_tracker: no detections collected (no frames in the sequences?)")
     for name, values, low, high in (("thresholds", thresholds, 0.0, 1.0), ("distances", distances, 0.0, math.inf)):
         for v in values:
             if not (isinstance(v, (int, float)) and low <= float(v) <= high and (name == "thresholds" or v > 0)):
                 raise ValueError(f"tune_tracker: {name} must be numbers in [{low}, {high}], got {v!r}")
+    for v in overlap_priorities:
+        if v not in OVERLAP_PRIORITIES:
+            raise ValueError(f"tune_tracker: overlap_priorities must be some of {list(OVERLAP_PRIORITIES)}, got {v!r}")
     missing = [CLASS_NAMES[c] for c in TUNED_CLASSES if c not in base.classes]
     if missing:
         raise ValueError(f"tune_tracker: the base tracker config does not track {missing}")
@@ -159,6 +181,18 @@ def tune_tracker(
                 if _score(metrics) > best_score:
                     best_value, best_score = value, _score(metrics)
             config = _with(config, class_id, option, best_value)
+    if overlap_priorities:
+        best_value = config.overlap_priority
+        best_score = _score(_all_classes_metrics(report_of(config)))
+        for value in overlap_priorities:
+            trial = copy.deepcopy(config)
+            trial.overlap_priority = value
+            metrics = _all_classes_metrics(report_of(trial))
+            result.trials.append({"class": "all", "option": "overlap_priority", "value": value, **metrics})
+            if _score(metrics) > best_score:
+                best_value, best_score = value, _score(metrics)
+        config = copy.deepcopy(config)
+        config.overlap_priority = best_value
     result.config = config
     final = report_of(config)
     result.after = {CLASS_NAMES[c]: float(_class_metrics(final, c)["sMOTSA"] or 0.0) for c in TUNED_CLASSES}
@@ -177,6 +211,7 @@ def tune_checkpoint(
     input_size: tuple[int, int] | None = None,
     max_frames: int | None = None,
     iou_rule: str = "trackeval",
+    overlap_priorities: Sequence[str] = (),
 ) -> TuneResult:
     """:func:`collect_detections` + :func:`tune_tracker`; the base tracker is ``tracker_config``
     (a ``TrackerConfig``, dict or YAML path) or else the one stored in the checkpoint."""
@@ -186,4 +221,4 @@ def tune_checkpoint(
     floors = list(thresholds) + [base.classes[c].score_threshold for c in TUNED_CLASSES if c in base.classes]
     collector, _ = collect_detections(net, root, seqmap, window, device, input_size,
                                       min_score=min(floors), max_frames=max_frames, model_config=cfg)
-    return tune_tracker(collector, root, base, thresholds, distances, iou_rule)
+    return tune_tracker(collector, root, base, thresholds, distances, iou_rule, overlap_priorities)

@@ -21,6 +21,7 @@ YAML layout (every key optional; unknown keys are errors)::
     std_weight_position: 0.1
     std_weight_velocity: 0.05
     std_weight_aspect: 0.2
+    overlap_priority: score     # score | nearest: who keeps a pixel two output masks claim
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ CHI2_95_4DOF = 9.4877
 
 EMBEDDING_UPDATES = ("last", "ema")
 MATCHING_MODES = ("global", "cascade")
+OVERLAP_PRIORITIES = ("score", "nearest")
 
 
 class TrackerConfigError(ValueError):
@@ -109,6 +111,12 @@ class TrackerConfig:
     std_weight_position: float = 0.1
     std_weight_velocity: float = 0.05
     std_weight_aspect: float = 0.2
+    # Who keeps a pixel that several output masks claim (MOTS masks are disjoint): "score", the
+    # higher-scoring detection (Track R-CNN); "nearest", the object whose box reaches lowest in the
+    # frame (largest bottom edge y2). On a ground plane seen by a forward camera the lower object
+    # is the nearer one and occludes the other, whose visible part is what MOTS annotates; a
+    # mask head that fills an occluded object's box then loses the occluder's pixels to it.
+    overlap_priority: str = "score"
 
     def __post_init__(self) -> None:
         self.validate()
@@ -142,6 +150,8 @@ class TrackerConfig:
         _check_number(fail, "ema_momentum", self.ema_momentum, 0.0, 1.0)
         if self.matching not in MATCHING_MODES:
             fail("matching", f"expected one of {list(MATCHING_MODES)}, got {self.matching!r}")
+        if self.overlap_priority not in OVERLAP_PRIORITIES:
+            fail("overlap_priority", f"expected one of {list(OVERLAP_PRIORITIES)}, got {self.overlap_priority!r}")
         _check_int(fail, "n_init", self.n_init, 1)
         for key in ("kalman", "nsa"):
             if not isinstance(getattr(self, key), bool):

@@ -174,12 +174,17 @@ class Tracker:
         return track_id
 
     def _output(self) -> list[TrackedObject]:
-        """Confirmed tracks matched this frame; overlaps go to the higher score, then the
-        per-class minimum area applies again (overlap removal can shrink a mask)."""
+        """Confirmed tracks matched this frame; overlaps go to the higher score (or, with
+        ``overlap_priority: nearest``, to the box reaching lowest in the frame), then the per-class
+        minimum area applies again (overlap removal can shrink a mask)."""
         live = [t for t in self.tracks if t.is_confirmed and t.time_since_update == 0]
         if not live:
             return []
-        masks = make_disjoint(np.stack([t.mask for t in live]), np.array([t.score for t in live]))
+        if self.config.overlap_priority == "nearest":
+            priority = np.array([t.box[3] for t in live], dtype=np.float64)
+        else:
+            priority = np.array([t.score for t in live])
+        masks = make_disjoint(np.stack([t.mask for t in live]), priority)
         out: list[TrackedObject] = []
         for track, mask in zip(live, masks):
             area = int(np.count_nonzero(mask))
