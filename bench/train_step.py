@@ -64,6 +64,23 @@ def pono_by_var(x: torch.Tensor, eps: float = 1e-5) -> tuple:
     return (x - mu) / sigma, mu, sigma
 
 
+def build(data_root: Path, workdir: Path, box_head: int, channels_last: bool) -> tuple:
+    args = [
+        "--config", str(REPO / "configs" / "demo.yaml"),
+        "--data.init_args.root", str(data_root),
+        "--data.init_args.generate_procedural.sequences", "6",
+        "--data.init_args.generate_procedural.val_sequences", "1",
+        "--data.init_args.num_workers", "0",
+        "--model.init_args.network.fpn_box_head_dim", str(box_head),
+        "--model.init_args.channels_last", str(channels_last).lower(),
+        "--checkpoint_root", str(workdir / "ck"), "--log_root", str(workdir / "tb"),
+    ]
+    cli = SegTrackCLI(args=args, run=False)
+    module = cli.model
+    module.setup("fit")  # what the Trainer calls first: converts the net when channels_last
+    return module, cli.datamodule
+
+
 class VariantRun:
     """One variant's module and optimiser, timed in blocks of steps."""
 
