@@ -45,7 +45,9 @@ model:
       fpn_channels: 32
       temporal: bilstm
       temporal_layers: 1
-      temporal_hidden: 16
+      temporal_hidden: 8     # the ConvLSTM at P2 (32x64) was the costliest layer: 16 -> 8 channels made
+                             # steps 1.26x faster; 2,066 vs 1,626 steps in the box, car / pedestrian
+                             # sMOTSA 68.6 / 71.4 vs 63.0 / 65.2 (one demo run each)
       temporal_weight: 0.8
       association_source: mask
       embedding_dim: 128
@@ -73,7 +75,8 @@ model:
       loss_mask: 1.0
       loss_association: 1.0
     optimizer: adam
-    lr: 2.0e-3   # one demo run each, car/ped sMOTSA: 1e-3 44.9/41.2, 2e-3 49.6/43.9, 3e-3 50.2/39.9
+    lr: 3.0e-3   # demo runs, car/ped sMOTSA: 2e-3 68.6/71.4, 3e-3 70.7/72.0 and 67.5/67.8, 4e-3 61.5/66.2
+                 # (at 96x192 with the older model: 1e-3 44.9/41.2, 2e-3 49.6/43.9, 3e-3 50.2/39.9)
     lr_schedule: cosine
     warmup_steps: 50
     tracker_config: configs/tracker/default.yaml
@@ -85,6 +88,9 @@ model:
         car: {score_threshold: 0.97, max_embedding_distance: 1.0, keep_alive: 4}
         pedestrian: {score_threshold: 0.97, max_embedding_distance: 1.0, keep_alive: 6}
     num_val_panels: 4
+    # a speed option (same arithmetic): oneDNN's CPU convolutions run channels-last (NHWC) weights
+    # and frames faster; the demo's training step 1.12x (bench/train_step.py)
+    channels_last: true
 data:
   class_path: segtrack.training.MotsDataModule
   init_args:
