@@ -48,8 +48,8 @@ class TuneResult:
     ``trials``: one dict per tracker run: ``class``, ``option`` (``score_threshold`` or
     ``max_embedding_distance``), ``value``, and that class's ``sMOTSA``, ``MOTSA``, ``MOTSP``,
     ``IDS``, ``TP``, ``FP``, ``FN``; for ``option`` ``overlap_priority``, ``class`` is ``all``,
-    the ratios are the classes' means and the counts their sums. ``before``/``after``: per-class sMOTSA of the base config and
-    of the tuned one.
+    the ratios are the classes' means and the counts their sums.
+    ``before``/``after``: per-class sMOTSA of the base config and of the tuned one.
     """
 
     config: TrackerConfig

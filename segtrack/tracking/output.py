@@ -29,8 +29,9 @@ def make_disjoint(masks: np.ndarray, scores: np.ndarray) -> np.ndarray:
     """Give every pixel claimed by several masks to the highest-scoring one.
 
     ``masks`` is ``bool [N, H, W]``, ``scores`` ``[N]`` (any priority: the detection scores, or
-    the boxes' bottom edges for the tracker's ``overlap_priority: nearest``); returns a new ``bool [N, H, W]`` whose
-    masks do not overlap (a mask may become empty). Ties go to the lower index (stable sort).
+    the boxes' bottom edges for the tracker's ``overlap_priority: nearest``); returns a new
+    ``bool [N, H, W]`` whose masks do not overlap (a mask may become empty). Ties go to the lower
+    index (stable sort).
     """
     masks = np.asarray(masks, dtype=bool)
     scores = np.asarray(scores)
