@@ -126,6 +126,17 @@ def _all_classes_metrics(report: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def check_candidates(thresholds: Sequence[float], distances: Sequence[float], overlap_priorities: Sequence[str]) -> None:
+    """Raise ``ValueError`` naming the first candidate value that no tracker config could take."""
+    for name, values, low, high in (("thresholds", thresholds, 0.0, 1.0), ("distances", distances, 0.0, math.inf)):
+        for v in values:
+            if not (isinstance(v, (int, float)) and low <= float(v) <= high and (name == "thresholds" or v > 0)):
+                raise ValueError(f"tune_tracker: {name} must be numbers in [{low}, {high}], got {v!r}")
+    for v in overlap_priorities:
+        if v not in OVERLAP_PRIORITIES:
+            raise ValueError(f"tune_tracker: overlap_priorities must be some of {list(OVERLAP_PRIORITIES)}, got {v!r}")
+
+
 def tune_tracker(
     collector: DetectionCollector,
     root: str | os.PathLike,
@@ -141,13 +152,7 @@ def tune_tracker(
     the base value) by the mean sMOTSA of both classes."""
     if len(collector) == 0:
         raise ValueError("tune_tracker: no detections collected (no frames in the sequences?)")
-    for name, values, low, high in (("thresholds", thresholds, 0.0, 1.0), ("distances", distances, 0.0, math.inf)):
-        for v in values:
-            if not (isinstance(v, (int, float)) and low <= float(v) <= high and (name == "thresholds" or v > 0)):
-                raise ValueError(f"tune_tracker: {name} must be numbers in [{low}, {high}], got {v!r}")
-    for v in overlap_priorities:
-        if v not in OVERLAP_PRIORITIES:
-            raise ValueError(f"tune_tracker: overlap_priorities must be some of {list(OVERLAP_PRIORITIES)}, got {v!r}")
+    check_candidates(thresholds, distances, overlap_priorities)
     missing = [CLASS_NAMES[c] for c in TUNED_CLASSES if c not in base.classes]
     if missing:
         raise ValueError(f"tune_tracker: the base tracker config does not track {missing}")
@@ -215,6 +220,7 @@ def tune_checkpoint(
 ) -> TuneResult:
     """:func:`collect_detections` + :func:`tune_tracker`; the base tracker is ``tracker_config``
     (a ``TrackerConfig``, dict or YAML path) or else the one stored in the checkpoint."""
+    check_candidates(thresholds, distances, overlap_priorities)  # before the network pass, not after
     net, cfg, meta = resolve_network(checkpoint, None)
     base = resolve_tracker_config(tracker_config, meta.get("tracker_config") if meta else None)
     # Keep every detection any trial (or the base config) could use.
