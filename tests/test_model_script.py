@@ -29,8 +29,9 @@ def _max_diff(a, b):
         dict(temporal="bilstm", association_source="mask", pono_stages=[2, 3]),
         dict(temporal="bilstm", layout="fpn", pono_mode="concat", pono_stages=[3]),
         dict(temporal="bilstm", layout="fpn", association_source="mask", mask_image_detail=True),
+        dict(temporal="bilstm", layout="fpn", association_source="mask", mask_image_detail=True, mask_resolution=56),
     ],
-    ids=["none", "conv3d-pono", "lstm2", "bilstm-mask", "fpn-bilstm", "fpn-mask-detail"],
+    ids=["none", "conv3d-pono", "lstm2", "bilstm-mask", "fpn-bilstm", "fpn-mask-detail", "fpn-mask-56"],
 )
 def test_scripted_equals_eager_and_survives_save_load(overrides, tmp_path):
     torch.manual_seed(0)

@@ -40,8 +40,9 @@ def window_targets(num_frames=T, shift=4):
         dict(temporal="conv3d", temporal_layers=2, association_source="roi"),
         dict(temporal="lstm", temporal_layers=2, layout="fpn", pono_stages=[2], pono_mode="concat"),
         dict(temporal="bilstm", layout="fpn", association_source="mask", mask_image_detail=True),
+        dict(temporal="bilstm", layout="fpn", association_source="mask", mask_image_detail=True, mask_resolution=56),
     ],
-    ids=["c4-bilstm-mask-pono", "c4-conv3d-roi", "fpn-lstm2-concat", "fpn-bilstm-mask-detail"],
+    ids=["c4-bilstm-mask-pono", "c4-conv3d-roi", "fpn-lstm2-concat", "fpn-bilstm-mask-detail", "fpn-mask-56"],
 )
 def test_training_step_returns_every_loss_and_gradients_reach_all_stages(overrides):
     torch.manual_seed(0)
@@ -64,6 +65,8 @@ def test_training_step_returns_every_loss_and_gradients_reach_all_stages(overrid
     assert grad_norm(model.roi_heads.mask_head) > 0 and grad_norm(model.rpn.head) > 0
     if model.roi_heads.mask_detail is not None:
         assert grad_norm(model.roi_heads.mask_detail) > 0
+    if model.roi_heads.mask_refine is not None:
+        assert grad_norm(model.roi_heads.mask_refine) > 0
 
 
 def test_mask_detail_head_starts_as_identity_and_reads_only_the_pixels_inside_its_boxes():
@@ -114,6 +117,59 @@ def test_mask_rois_per_image_caps_what_the_mask_head_sees():
             assert seen[-1] == expect_at_most < uncapped  # 2 per frame, fewer than all positives
     with pytest.raises(ValueError, match="mask_rois_per_image"):
         TINY.replace(mask_rois_per_image=-1)
+
+
+def test_mask_refine_head_starts_as_upsampling_and_doubles_the_mask_side():
+    from segtrack.models import MaskRefineHead
+
+    torch.manual_seed(4)
+    head = MaskRefineHead(3)
+    logits = torch.randn(2, 3, 28, 28)
+    image = torch.rand(2, 3, 40, 60)
+    boxes = [torch.tensor([[5.0, 4.0, 20.0, 30.0]]), torch.tensor([[30.0, 10.0, 50.0, 25.0]])]
+    out = head(logits, image, boxes)
+    assert out.shape == (2, 3, 56, 56)
+    upsampled = torch.nn.functional.interpolate(logits, size=[56, 56], mode="bilinear", align_corners=False)
+    assert torch.equal(out, upsampled)  # zero-initialised correction
+    torch.nn.init.normal_(head.conv_b.weight, std=0.1)
+    inside = image.clone()
+    inside[0, :, 10:20, 8:16] = 1.0 - inside[0, :, 10:20, 8:16]
+    changed, before = head(logits, inside, boxes), head(logits, image, boxes)
+    assert not torch.allclose(changed[0], before[0]) and torch.allclose(changed[1], before[1])
+
+
+def test_mask_resolution_56_gives_56x56_masks_and_bad_values_are_refused():
+    torch.manual_seed(0)
+    model = build_model(TINY.replace(layout="fpn", mask_resolution=56, detections_per_img=5)).eval()
+    logit_sizes, refined_sizes = [], []
+    model.roi_heads.mask_predictor.register_forward_hook(lambda m, i, o: logit_sizes.append(o.shape[-1]) and None)
+    model.roi_heads.mask_refine.register_forward_hook(lambda m, i, o: refined_sizes.append(o.shape[-1]) and None)
+    with torch.no_grad():
+        _, dets = model(torch.rand(T, 3, H, W))
+    assert set(logit_sizes) == {28} and set(refined_sizes) == {56}
+    assert dets[0]["masks"].shape[-2:] == (H, W)  # pasted to the frame
+    with pytest.raises(ValueError, match="mask_resolution"):
+        TINY.replace(mask_resolution=112)
+
+
+def test_balanced_subset_spreads_the_mask_rois_over_the_objects():
+    from segtrack.models.roi_heads import balanced_subset
+
+    # 20 proposals on a large object, 3 and 1 on small ones, 8 on a medium one
+    groups = torch.tensor([0] * 20 + [1] * 3 + [2] * 1 + [3] * 8)
+    torch.manual_seed(0)
+    for k, expected in ((4, [1, 1, 1, 1]), (7, [2, 2, 1, 2]), (12, [4, 3, 1, 4]), (32, [20, 3, 1, 8])):
+        picked = balanced_subset(groups, k)
+        assert picked.numel() == k == len(set(picked.tolist()))  # k distinct elements
+        assert torch.bincount(groups[picked], minlength=4).tolist() == expected  # round-robin
+    # an unfinished round goes to random groups: 8 = 7 + one of the groups with members left
+    counts = {tuple(torch.bincount(groups[balanced_subset(groups, 8)], minlength=4).tolist()) for _ in range(30)}
+    assert counts == {(3, 2, 1, 2), (2, 3, 1, 2), (2, 2, 1, 3)}
+    # random within a group: the large object's picks vary from call to call
+    draws = {tuple(sorted(balanced_subset(groups, 4).tolist())) for _ in range(20)}
+    assert len(draws) > 1
+    scripted = torch.jit.script(balanced_subset)  # network code stays scriptable
+    assert torch.bincount(groups[scripted(groups, 7)], minlength=4).tolist() == [2, 2, 1, 2]
 
 
 def test_eval_returns_documented_shapes_at_input_size():

@@ -31,6 +31,7 @@ from segtrack.models.roi_heads import (
     FPNBoxHead,
     FPNMaskHead,
     MaskDetailHead,
+    MaskRefineHead,
     TrackRoIHeads,
 )
 from segtrack.models.rpn import IgnoreAwareRPN, ignore_fraction
@@ -128,6 +129,7 @@ def build_model(cfg: ModelConfig) -> SegTrackNet:
         triplet_margin=cfg.triplet_margin,
         mask_rois_per_image=cfg.mask_rois_per_image,
         mask_detail=MaskDetailHead(cfg.mask_head_channels) if cfg.mask_image_detail else None,
+        mask_refine=MaskRefineHead(cfg.num_classes) if cfg.mask_resolution == 56 else None,
     )
     transform = SegTrackTransform(cfg.min_size or 0, cfg.max_size or 0, cfg.size_divisible)
     model = SegTrackNet(
@@ -155,6 +157,7 @@ __all__ = [
     "IgnoreAwareRPN",
     "LOSS_KEYS",
     "MaskDetailHead",
+    "MaskRefineHead",
     "ModelConfig",
     "NoTemporal",
     "PONO",

@@ -76,13 +76,18 @@ class ModelConfig:
     # FPN layout: width of the box head's two fully connected layers (torchvision/Detectron2: 1024)
     fpn_box_head_dim: int = 1024
     mask_head_channels: int = 256
-    # At most this many foreground RoIs per frame (a random subset) train the mask and association
-    # heads; 0 = all of them (Mask R-CNN). On a CPU the mask branch's cost grows with the positives.
+    # At most this many foreground RoIs per frame train the mask and association heads (a random
+    # subset, spread evenly over the frame's gt objects); 0 = all of them (Mask R-CNN). On a CPU the
+    # mask branch's cost grows with the positives.
     mask_rois_per_image: int = 0
     # The mask head also sees the frame's pixels (MaskDetailHead): a 28x28 RoIAlign of the input
     # image is fused with the 28x28 mask features by two 3x3 convs, so mask edges can follow the
     # object's edges below the finest feature stride. Off in Track R-CNN; the demo turns it on.
     mask_image_detail: bool = False
+    # Side of the predicted masks: 28 (Mask R-CNN) or 56 (MaskRefineHead: the 28x28 logits
+    # upsampled 2x and corrected by two small convs that see a 56x56 RoIAlign of the pixels, so a
+    # 50-px-wide car's mask gets a cell per pixel instead of one per 1.8 px).
+    mask_resolution: int = 28
     box_score_thresh: float = 0.05
     box_nms_thresh: float = 0.5
     detections_per_img: int = 100
@@ -137,6 +142,8 @@ class ModelConfig:
             )
         if (self.min_size is None) != (self.max_size is None):
             raise ValueError("ModelConfig.min_size and max_size must both be set or both be None")
+        if self.mask_resolution not in (28, 56):
+            raise ValueError(f"ModelConfig.mask_resolution = {self.mask_resolution}; expected 28 or 56")
         if self.mask_rois_per_image < 0:
             raise ValueError(f"ModelConfig.mask_rois_per_image = {self.mask_rois_per_image}; expected >= 0 (0 = all)")
         if not 0.0 < self.ignore_overlap <= 1.0:

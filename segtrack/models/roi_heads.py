@@ -10,21 +10,25 @@ association head and shares conv5 between the box and mask branches in the C4 la
   four 3x3 convs (torchvision `MaskRCNNHeads`) -> one deconv -> 28x28 mask features.
 - Optional (`mask_image_detail`, either layout): `MaskDetailHead` fuses the 28x28 mask features
   with the frame's pixels inside the RoI (`features["image"]`, put there by `SegTrackNet`).
+- Optional (`mask_resolution: 56`): `MaskRefineHead` upsamples the 28x28 mask logits to 56x56 and
+  corrects them from the pixels; the mask loss and the output masks are then 56x56.
 
 Box regression is class-agnostic (Track R-CNN): one 4-vector per RoI, repeated per class so
 torchvision's loss and post-processing apply unchanged (every class decodes the same box).
 
 In training, the mask and association heads see the sampled foreground RoIs of each frame (at
-most `mask_rois_per_image` of them, a random subset, when that is > 0). Sampled RoIs labelled
-background whose box lies mostly (> `ignore_overlap`) inside the frame's ignore mask become "don't
-care" (never sampled). Association vectors are computed for the same foreground RoIs of every
-frame; their triplet loss runs over the whole window.
+most `mask_rois_per_image` of them when that is > 0: a random subset spread evenly over the gt
+objects, `balanced_subset`). Sampled RoIs labelled background whose box lies mostly
+(> `ignore_overlap`) inside the frame's ignore mask become "don't care" (never sampled).
+Association vectors are computed for the same foreground RoIs of every frame; their triplet loss
+runs over the whole window.
 At inference the mask and association branches run on the final detections (after NMS).
 """
 
 from typing import Dict, List, Optional, Tuple
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 from torchvision.models.detection.faster_rcnn import TwoMLPHead
 from torchvision.models.detection.mask_rcnn import MaskRCNNHeads
@@ -34,6 +38,29 @@ from segtrack.models.association import AssociationHead, batch_hard_triplet_loss
 from segtrack.models.backbone import Res5Head
 from segtrack.models.roi_align import boxes_to_rois, mask_loss, pool_rois
 from segtrack.models.rpn import ignore_fraction
+
+
+def balanced_subset(groups: Tensor, k: int) -> Tensor:
+    """Indices of ``k`` elements of ``groups`` [N] (k <= N), spread as evenly as possible over its values.
+
+    Elements are taken round-robin over the groups (every group's first element, then every
+    group's second, ...), in random order within a group and within a round. For the mask RoIs,
+    ``groups`` are the matched gt indices: a large object overlaps many more positive proposals
+    than a small, occluded one, so a plain random subset would train the mask head mostly on the
+    large objects.
+    """
+    n = groups.numel()
+    perm = torch.randperm(n, device=groups.device)
+    sorted_groups, order = torch.sort(groups[perm], stable=True)
+    position = torch.arange(n, device=groups.device)
+    first = torch.ones(n, dtype=torch.bool, device=groups.device)
+    first[1:] = sorted_groups[1:] != sorted_groups[:-1]
+    group_start = torch.cummax(torch.where(first, position, torch.zeros_like(position)), 0)[0]
+    rank = torch.empty_like(position)
+    rank[order] = position - group_start
+    # within a round, a fresh random order (the position in perm would favour the larger groups)
+    tiebreak = torch.randperm(n, device=groups.device)
+    return perm[torch.argsort(rank * n + tiebreak)[:k]]
 
 
 class C4BoxHead(nn.Module):
@@ -119,6 +146,31 @@ class MaskDetailHead(nn.Module):
         return mask_features + self.conv_b(x)
 
 
+class MaskRefineHead(nn.Module):
+    """Mask logits [R, K, M, M] + the frame's pixels -> logits [R, K, 2M, 2M].
+
+    Bilinear 2x upsampling of the logits plus a small residual correction from a 2M x 2M RoIAlign
+    of the pixels: ``up + conv_b(relu(conv_a([up, pixels])))``, ``conv_b`` zero-initialised (the
+    head starts as plain upsampling). At 28x28 a 50-px-wide car gets one mask cell per 1.8 px;
+    a 56x56 mask has a cell per pixel, and the convs see few channels, so they cost little.
+    """
+
+    def __init__(self, num_classes: int, image_channels: int = 3, channels: int = 16) -> None:
+        super().__init__()
+        self.conv_a = nn.Conv2d(num_classes + image_channels, channels, 3, padding=1)
+        self.conv_b = nn.Conv2d(channels, num_classes, 3, padding=1)
+        nn.init.kaiming_normal_(self.conv_a.weight, mode="fan_out", nonlinearity="relu")
+        nn.init.zeros_(self.conv_a.bias)
+        nn.init.zeros_(self.conv_b.weight)
+        nn.init.zeros_(self.conv_b.bias)
+
+    def forward(self, mask_logits: Tensor, image: Tensor, boxes: List[Tensor]) -> Tensor:
+        size = mask_logits.shape[-1] * 2
+        up = F.interpolate(mask_logits, size=[size, size], mode="bilinear", align_corners=False)
+        pixels = pool_rois(image, boxes_to_rois(boxes).to(image.dtype), size, 1.0, 2).to(up.dtype)
+        return up + self.conv_b(torch.relu(self.conv_a(torch.cat([up, pixels], dim=1))))
+
+
 class ClassAgnosticBoxPredictor(nn.Module):
     """x [R, D] -> (class logits [R, num_classes], box deltas [R, 4 * num_classes], the same 4 per class)."""
 
@@ -142,8 +194,9 @@ class TrackRoIHeads(RoIHeads):
     forward(features: Dict[str, Tensor[T, C, h, w]], proposals: List[Float[P_t, 4]],
     image_shapes: List[(h, w)], targets) -> (detections, losses).
     Training: detections [], losses {loss_classifier, loss_box_reg, loss_mask, loss_association}.
-    Eval: per frame {boxes [N,4], labels [N], scores [N], masks [N,1,28,28] probabilities in box
-    coordinates (pasted to the image by the transform), embeddings [N, embedding_dim]}, losses {}.
+    Eval: per frame {boxes [N,4], labels [N], scores [N], masks [N,1,M,M] probabilities in box
+    coordinates (M = 28, or 56 with a refine head; pasted to the image by the transform),
+    embeddings [N, embedding_dim]}, losses {}.
     """
 
     def __init__(
@@ -167,6 +220,7 @@ class TrackRoIHeads(RoIHeads):
         triplet_margin: float = 0.2,
         mask_rois_per_image: int = 0,
         mask_detail: Optional[nn.Module] = None,
+        mask_refine: Optional[nn.Module] = None,
     ) -> None:
         super().__init__(
             box_roi_pool,
@@ -192,6 +246,7 @@ class TrackRoIHeads(RoIHeads):
         self.triplet_margin = triplet_margin
         self.mask_rois_per_image = mask_rois_per_image
         self.mask_detail = mask_detail
+        self.mask_refine = mask_refine
 
     def sample_rois(
         self, proposals: List[Tensor], targets: List[Dict[str, Tensor]]
@@ -249,6 +304,15 @@ class TrackRoIHeads(RoIHeads):
             return self.mask_predictor(mask_features)
         raise RuntimeError("TrackRoIHeads needs a mask predictor")
 
+    def _refined(self, mask_logits: Tensor, features: Dict[str, Tensor], boxes: List[Tensor]) -> Tensor:
+        """The output-resolution logits: ``mask_logits`` itself, or 2x finer with a refine head."""
+        refine = self.mask_refine
+        if refine is None:
+            return mask_logits
+        if "image" not in features:
+            raise RuntimeError("TrackRoIHeads: the mask refine head needs features['image'] (the input frames)")
+        return refine(mask_logits, features["image"], boxes)
+
     def _embed(self, box_repr: Tensor, mask_features: Tensor, mask_prob: Tensor) -> Tensor:
         """Association vectors [R, D] from box features (roi) or mask-weighted mask features (mask).
 
@@ -285,7 +349,7 @@ class TrackRoIHeads(RoIHeads):
             for i in range(len(proposals)):
                 pos = torch.where(labels[i] > 0)[0]
                 if self.mask_rois_per_image > 0 and pos.numel() > self.mask_rois_per_image:
-                    pos = pos[torch.randperm(pos.numel(), device=pos.device)[: self.mask_rois_per_image]]
+                    pos = pos[balanced_subset(matched_idxs[i][pos], self.mask_rois_per_image)]
                 pos_proposals.append(proposals[i][pos])
                 pos_matched.append(matched_idxs[i][pos])
                 flat_pos.append(pos + offset)
@@ -298,7 +362,8 @@ class TrackRoIHeads(RoIHeads):
             mask_logits = self._mask_logits(mask_features)
             gt_masks = [t["masks"] for t in targets]
             gt_labels = [t["labels"] for t in targets]
-            loss_mask = mask_loss(mask_logits, pos_proposals, gt_masks, gt_labels, pos_matched)
+            output_logits = self._refined(mask_logits, features, pos_proposals)
+            loss_mask = mask_loss(output_logits, pos_proposals, gt_masks, gt_labels, pos_matched)
 
             all_labels = torch.cat(pos_labels)
             index = torch.arange(all_labels.shape[0], device=all_labels.device)
@@ -321,8 +386,13 @@ class TrackRoIHeads(RoIHeads):
         # mask and association branches on the final boxes (as Mask R-CNN / Track R-CNN at test time)
         det_repr, det_map = self.box_head(self.box_roi_pool(features, boxes, image_shapes))
         mask_features = self._mask_features(features, boxes, image_shapes, det_map)
-        mask_probs = maskrcnn_inference(self._mask_logits(mask_features), labels)
-        embeddings = self._embed(det_repr, mask_features, torch.cat(mask_probs))
+        mask_logits = self._mask_logits(mask_features)
+        # the association vectors pool the mask features with the probabilities at their size
+        pool_probs = maskrcnn_inference(mask_logits, labels)
+        embeddings = self._embed(det_repr, mask_features, torch.cat(pool_probs))
+        mask_probs = pool_probs
+        if self.mask_refine is not None:
+            mask_probs = maskrcnn_inference(self._refined(mask_logits, features, boxes), labels)
         counts = [b.shape[0] for b in boxes]
         per_image = embeddings.split(counts, dim=0)
         for i in range(len(boxes)):

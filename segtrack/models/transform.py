@@ -86,7 +86,7 @@ class SegTrackTransform(nn.Module):
     def postprocess(
         self, detections: List[Dict[str, Tensor]], image_sizes: List[Tuple[int, int]], original_size: Tuple[int, int]
     ) -> List[Dict[str, Tensor]]:
-        """Boxes back to the input size; 28x28 mask probabilities pasted to [N, 1, H, W] of the input."""
+        """Boxes back to the input size; box-frame mask probabilities (M x M) pasted to [N, 1, H, W] of the input."""
         out: List[Dict[str, Tensor]] = []
         for det, size in zip(detections, image_sizes):
             boxes = det["boxes"]
