@@ -114,6 +114,36 @@ def test_tuning_drops_the_false_positives_and_keeps_the_track_together(tmp_path:
     assert at_095["TP"] == 0 and at_095["FN"] == 18
 
 
+class FadingSquareNet(SquareWithClutterNet):
+    """SquareWithClutterNet whose true square scores only 0.5 from frame 4 on (x >= 17): an object
+    fading into an occlusion. The clutter (0.6) never overlaps it."""
+
+    def stream(self, images: torch.Tensor, state: list[torch.Tensor], keep: int):
+        dets, state = super().stream(images, state, keep)
+        for d, img in zip(dets, images):
+            xs = torch.nonzero(img[0] > 0.5, as_tuple=True)[1]
+            if int(xs.min()) >= 17:
+                d["scores"] = torch.tensor([0.5, 0.6])
+        return dets, state
+
+
+def test_tuning_turns_on_the_second_association_when_it_recovers_a_fading_track(tmp_path: Path) -> None:
+    root = write_labelled_squares(tmp_path / "ds", {"0000": 10})
+    collector, _ = collect_detections(FadingSquareNet(), root, window=5, model_config=FakeConfig(temporal="none"))
+    base = TrackerConfig.from_dict(LOW_TRACKER)
+    base.classes[CAR].score_threshold = 0.75  # keeps the confident square, drops the clutter
+    result = tune_tracker(collector, root, base, thresholds=[], distances=[], low_thresholds=[0.4, 0.55, 0.8])
+    car = result.config.classes[CAR]
+    # 0.4 continues the track through frames 4-9 (the clutter starts no track); 0.55 is above 0.5;
+    # 0.8 is above the score threshold (off), so it is not tried
+    assert car.low_score_threshold == 0.4
+    tried = {t["value"] for t in result.trials if t["class"] == "car" and t["option"] == "low_score_threshold"}
+    assert tried == {0.4, 0.55}
+    assert result.before["car"] == pytest.approx(40.0, abs=5.0) and result.after["car"] == pytest.approx(100.0)
+    with pytest.raises(ValueError, match="low_thresholds must be numbers in"):
+        tune_tracker(collector, root, base, low_thresholds=[2.0])
+
+
 def test_bad_candidates_are_refused(tmp_path: Path) -> None:
     root = write_labelled_squares(tmp_path / "ds", {"0000": 4})
     collector, _ = collect_detections(SquareWithClutterNet(), root, window=4, model_config=FakeConfig(temporal="none"))

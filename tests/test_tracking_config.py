@@ -25,7 +25,7 @@ def test_default_yaml_equals_dataclass_defaults() -> None:
     assert TrackerConfig.from_yaml(CONFIG_DIR / "default.yaml") == TrackerConfig()
 
 
-@pytest.mark.parametrize("name", ["default", "deepsort", "nsa", "mask_iou"])
+@pytest.mark.parametrize("name", ["default", "deepsort", "nsa", "mask_iou", "bytetrack"])
 def test_shipped_configs_load_and_round_trip(name: str, tmp_path: Path) -> None:
     cfg = TrackerConfig.from_yaml(CONFIG_DIR / f"{name}.yaml")
     path = tmp_path / "again.yaml"
@@ -38,6 +38,8 @@ def test_variants_set_their_options() -> None:
     assert (deepsort.matching, deepsort.kalman, deepsort.n_init) == ("cascade", True, 3)
     nsa = TrackerConfig.from_yaml(CONFIG_DIR / "nsa.yaml")
     assert nsa.nsa and nsa.kalman and nsa.matching == "global"
+    byte = TrackerConfig.from_yaml(CONFIG_DIR / "bytetrack.yaml")
+    assert all(c.low_score_threshold < c.score_threshold for c in byte.classes.values())
 
 
 def test_partial_yaml_keeps_other_defaults(tmp_path: Path) -> None:
@@ -60,6 +62,8 @@ def test_partial_yaml_keeps_other_defaults(tmp_path: Path) -> None:
         ("motion_weight: 0.5\n", "motion_weight", "kalman"),
         ("nsa: true\n", "nsa", "kalman"),
         ("mask_iou_weight: 1.5\n", "mask_iou_weight", "[0.0, 1.0]"),
+        ("low_score_min_iou: -0.1\n", "low_score_min_iou", "[0.0, 1.0]"),
+        ("classes:\n  car: {low_score_threshold: 1.2}\n", "classes.car.low_score_threshold", "[0.0, 1.0]"),
         ("classes:\n  truck: {}\n", "classes.truck", "unknown class"),
         ("classes:\n  car: {keep_alive: -1}\n", "classes.car.keep_alive", ">= 0"),
         ("classes:\n  car: {score_thresh: 0.5}\n", "classes.car.score_thresh", "unknown key"),

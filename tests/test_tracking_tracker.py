@@ -135,6 +135,46 @@ def test_score_and_area_thresholds_drop_detections() -> None:
     assert out == [] and tracker.tracks == []
 
 
+def low_score_config(low: float, **overrides) -> TrackerConfig:
+    classes = {CAR: ClassTrackerConfig(score_threshold=0.8, min_mask_area=4, keep_alive=2, low_score_threshold=low)}
+    return config(classes=classes, **overrides)
+
+
+def test_low_score_detections_continue_tracks_but_never_start_them() -> None:
+    # ByteTrack's second association: a car fading into an occlusion scores 0.6 (below 0.8).
+    seen = frame(det(CAR, (2, 2, 10, 8), A))
+    fading = frame(det(CAR, (3, 2, 10, 8), A, score=0.6), det(CAR, (20, 10, 28, 16), B, score=0.6))
+    off, on = Tracker(low_score_config(1.0)), Tracker(low_score_config(0.5))
+    for tracker in (off, on):
+        (first,) = tracker.update(seen)
+        assert first.track_id == 1
+    assert off.update(fading) == []  # off: the low-scoring detections are dropped
+    out = on.update(fading)
+    assert [(o.track_id, tuple(int(v) for v in o.box)) for o in out] == [(1, (3, 2, 10, 8))]  # the new car stays out
+    assert [t.track_id for t in on.tracks] == [1]
+    assert out[0].score == pytest.approx(0.6)
+    # below low_score_threshold: dropped as before
+    assert on.update(frame(det(CAR, (3, 2, 10, 8), A, score=0.4))) == []
+
+
+def test_low_score_association_needs_mask_overlap_and_a_recent_track() -> None:
+    far = frame(det(CAR, (20, 10, 28, 16), A, score=0.6))  # same vector, no overlap with the track
+    tracker = Tracker(low_score_config(0.5))
+    tracker.update(frame(det(CAR, (2, 2, 10, 8), A)))
+    assert tracker.update(far) == []
+    # a track missed in the previous frame is not continued by a low-scoring detection
+    tracker = Tracker(low_score_config(0.5))
+    tracker.update(frame(det(CAR, (2, 2, 10, 8), A)))
+    tracker.update(frame())
+    assert tracker.update(frame(det(CAR, (2, 2, 10, 8), A, score=0.6))) == []
+    (again,) = tracker.update(frame(det(CAR, (2, 2, 10, 8), A)))  # a confident detection still does
+    assert again.track_id == 1
+    # the IoU gate is the global low_score_min_iou: 0 lets the far detection through
+    tracker = Tracker(low_score_config(0.5, low_score_min_iou=0.0))
+    tracker.update(frame(det(CAR, (2, 2, 10, 8), A)))
+    assert [o.track_id for o in tracker.update(far)] == [1]
+
+
 def test_n_init_confirms_after_consecutive_hits() -> None:
     tracker = Tracker(config(n_init=3))
     f = frame(det(CAR, (1, 1, 8, 8), A))

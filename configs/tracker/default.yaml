@@ -1,17 +1,20 @@
 # Track R-CNN's tracker, tuned per class on KITTI MOTS val (DESIGN.md): per-class Hungarian
 # matching on the Euclidean distance of association vectors, last vector kept, no motion model.
-# max_embedding_distance depends on the trained network's embedding scale: tune it on val.
+# max_embedding_distance depends on the trained network's embedding scale: tune it (segtrack tune)
+# on training sequences.
 classes:
   car:
     score_threshold: 0.85
     min_mask_area: 10          # pixels
     max_embedding_distance: 1.0
     keep_alive: 4              # frames a track may go unmatched and keep its id
+    low_score_threshold: 1.0   # below score_threshold: scores in between continue tracks (ByteTrack)
   pedestrian:
     score_threshold: 0.94
     min_mask_area: 10
     max_embedding_distance: 1.0
     keep_alive: 6
+    low_score_threshold: 1.0
 embedding_update: last         # last | ema
 ema_momentum: 0.9              # ema only: new = momentum * old + (1 - momentum) * detection
 matching: global               # global | cascade
@@ -28,3 +31,6 @@ std_weight_aspect: 0.2
 # Who keeps a pixel two output masks claim: score (the higher-scoring detection, Track R-CNN) or
 # nearest (the box reaching lowest in the frame: the nearer object on a ground plane).
 overlap_priority: score
+# ByteTrack's second association (when a class's low_score_threshold < score_threshold): a
+# low-scoring detection continues a track only if its mask overlaps the track's last one this much.
+low_score_min_iou: 0.3

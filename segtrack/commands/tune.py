@@ -1,4 +1,5 @@
-"""``segtrack tune``: pick the tracker's per-class score thresholds and embedding distances for a
+"""``segtrack tune``: pick the tracker's per-class score thresholds (and optionally the low-score
+thresholds of ByteTrack's second association) and embedding distances for a
 trained checkpoint on labelled sequences, and write them as a tracker YAML for ``segtrack track``.
 
     segtrack tune --checkpoint ckpt --root DATA --seqmap DATA/seqmaps/train.seqmap --out tracker.yaml
@@ -29,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="base tracker config (default: the one stored in the checkpoint)")
     parser.add_argument("--thresholds", type=number_list, default=list(DEFAULT_THRESHOLDS), metavar="LIST",
                         help=f"candidate score thresholds (default {','.join(map(str, DEFAULT_THRESHOLDS))}; '' keeps the base)")
+    parser.add_argument("--low-thresholds", type=number_list, default=[], metavar="LIST",
+                        help="candidate low_score_threshold values (ByteTrack's second association; values at or "
+                             "above a class's chosen score threshold are skipped; default: keep the base's)")
     parser.add_argument("--distances", type=number_list, default=list(DEFAULT_DISTANCES), metavar="LIST",
                         help=f"candidate max embedding distances (default {','.join(map(str, DEFAULT_DISTANCES))}; '' keeps the base)")
     parser.add_argument("--overlap-priorities", type=lambda text: [v for v in text.split(",") if v], default=[],
@@ -70,13 +74,14 @@ def run(args: argparse.Namespace) -> int:
     bad = [v for v in args.overlap_priorities if v not in OVERLAP_PRIORITIES]
     if bad:
         raise CommandError(f"--overlap-priorities: expected some of {','.join(OVERLAP_PRIORITIES)}, got {bad[0]!r}")
-    if not args.thresholds and not args.distances and not args.overlap_priorities:
-        raise CommandError("--thresholds, --distances and --overlap-priorities are all empty: nothing to tune")
+    if not args.thresholds and not args.distances and not args.overlap_priorities and not args.low_thresholds:
+        raise CommandError("--thresholds, --low-thresholds, --distances and --overlap-priorities are all empty: nothing to tune")
     device = checked_device(args.device)
     result = tune_checkpoint(
         args.checkpoint, args.root, args.seqmap, tracker_config=args.tracker, thresholds=args.thresholds,
         distances=args.distances, window=args.window, device=device, input_size=args.input_size,
         max_frames=args.max_frames, iou_rule=args.iou_rule, overlap_priorities=args.overlap_priorities,
+        low_thresholds=args.low_thresholds,
     )
     header = (f"# segtrack tune: {args.checkpoint} on {args.root}"
               f"{' (' + str(args.seqmap) + ')' if args.seqmap else ''}, {result.frames} frames\n"
@@ -86,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
         atomic_write_text(Path(args.json), json.dumps(result.to_dict(), indent=2) + "\n")
     print(format_trials(result))
     chosen = ", ".join(
-        f"{name}: score_threshold {cc['score_threshold']}, max_embedding_distance {cc['max_embedding_distance']}"
+        f"{name}: score_threshold {cc['score_threshold']}, low_score_threshold {cc['low_score_threshold']}, "
+        f"max_embedding_distance {cc['max_embedding_distance']}"
         for name, cc in result.config.to_dict()["classes"].items()
     ) + f", overlap_priority {result.config.overlap_priority}"
     print(f"wrote {out} ({chosen}); sMOTSA on the tuning sequences: "

@@ -5,8 +5,9 @@ threshold depends on how confident a particular network is (a briefly trained on
 false positives highly), and the embedding distance on its embedding scale. :func:`tune_tracker`
 runs the network once over the sequences (:func:`collect_detections`), then, for each class in
 turn, runs the tracker and the evaluator once per candidate value and keeps the value with the
-best sMOTSA for that class (coordinate ascent: score thresholds first, then embedding distances,
-each with the other class's values fixed), and last, if candidates are given, the global
+best sMOTSA for that class (coordinate ascent: score thresholds first, then, if candidates are
+given, the low-score thresholds of ByteTrack's second association, then embedding distances, each
+with the other class's values fixed), and last, if candidates are given, the global
 ``overlap_priority`` by the mean sMOTSA of both classes. A candidate replaces the current value
 only if it scores strictly better, so ties keep the base config's value.
 
@@ -126,9 +127,15 @@ def _all_classes_metrics(report: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def check_candidates(thresholds: Sequence[float], distances: Sequence[float], overlap_priorities: Sequence[str]) -> None:
+def check_candidates(
+    thresholds: Sequence[float],
+    distances: Sequence[float],
+    overlap_priorities: Sequence[str],
+    low_thresholds: Sequence[float] = (),
+) -> None:
     """Raise ``ValueError`` naming the first candidate value that no tracker config could take."""
-    for name, values, low, high in (("thresholds", thresholds, 0.0, 1.0), ("distances", distances, 0.0, math.inf)):
+    for name, values, low, high in (("thresholds", thresholds, 0.0, 1.0), ("low_thresholds", low_thresholds, 0.0, 1.0),
+                                    ("distances", distances, 0.0, math.inf)):
         for v in values:
             if not (isinstance(v, (int, float)) and low <= float(v) <= high and (name == "thresholds" or v > 0)):
                 raise ValueError(f"tune_tracker: {name} must be numbers in [{low}, {high}], got {v!r}")
@@ -145,14 +152,17 @@ def tune_tracker(
     distances: Sequence[float] = DEFAULT_DISTANCES,
     iou_rule: str = "trackeval",
     overlap_priorities: Sequence[str] = (),
+    low_thresholds: Sequence[float] = (),
 ) -> TuneResult:
-    """Pick each class's ``score_threshold`` (from ``thresholds``), then ``max_embedding_distance``
+    """Pick each class's ``score_threshold`` (from ``thresholds``), then ``low_score_threshold``
+    (ByteTrack's second association, from ``low_thresholds``: only values below the class's
+    chosen score threshold are tried; empty = keep the base value), then ``max_embedding_distance``
     (from ``distances``; empty = keep the base value) by sMOTSA on the collected sequences, then
     ``overlap_priority`` (from ``overlap_priorities``, e.g. ``("score", "nearest")``; empty = keep
     the base value) by the mean sMOTSA of both classes."""
     if len(collector) == 0:
         raise ValueError("tune_tracker: no detections collected (no frames in the sequences?)")
-    check_candidates(thresholds, distances, overlap_priorities)
+    check_candidates(thresholds, distances, overlap_priorities, low_thresholds)
     missing = [CLASS_NAMES[c] for c in TUNED_CLASSES if c not in base.classes]
     if missing:
         raise ValueError(f"tune_tracker: the base tracker config does not track {missing}")
@@ -170,8 +180,12 @@ def tune_tracker(
     base_report = report_of(config)
     result = TuneResult(config=config, frames=len(collector))
     result.before = {CLASS_NAMES[c]: float(_class_metrics(base_report, c)["sMOTSA"] or 0.0) for c in TUNED_CLASSES}
-    for option, values in (("score_threshold", thresholds), ("max_embedding_distance", distances)):
+    options = (("score_threshold", thresholds), ("low_score_threshold", low_thresholds),
+               ("max_embedding_distance", distances))
+    for option, values in options:
         for class_id in TUNED_CLASSES:
+            if option == "low_score_threshold":  # at or above the score threshold it is off: skip
+                values = [v for v in low_thresholds if v < config.classes[class_id].score_threshold]
             if not values:
                 continue
             # The current value stays unless a candidate scores strictly better.
@@ -217,14 +231,16 @@ def tune_checkpoint(
     max_frames: int | None = None,
     iou_rule: str = "trackeval",
     overlap_priorities: Sequence[str] = (),
+    low_thresholds: Sequence[float] = (),
 ) -> TuneResult:
     """:func:`collect_detections` + :func:`tune_tracker`; the base tracker is ``tracker_config``
     (a ``TrackerConfig``, dict or YAML path) or else the one stored in the checkpoint."""
-    check_candidates(thresholds, distances, overlap_priorities)  # before the network pass, not after
+    check_candidates(thresholds, distances, overlap_priorities, low_thresholds)  # before the network pass
     net, cfg, meta = resolve_network(checkpoint, None)
     base = resolve_tracker_config(tracker_config, meta.get("tracker_config") if meta else None)
     # Keep every detection any trial (or the base config) could use.
-    floors = list(thresholds) + [base.classes[c].score_threshold for c in TUNED_CLASSES if c in base.classes]
+    floors = list(thresholds) + list(low_thresholds)
+    floors += [min(base.classes[c].score_threshold, base.classes[c].low_score_threshold) for c in TUNED_CLASSES if c in base.classes]
     collector, _ = collect_detections(net, root, seqmap, window, device, input_size,
                                       min_score=min(floors), max_frames=max_frames, model_config=cfg)
-    return tune_tracker(collector, root, base, thresholds, distances, iou_rule, overlap_priorities)
+    return tune_tracker(collector, root, base, thresholds, distances, iou_rule, overlap_priorities, low_thresholds)

@@ -7,8 +7,10 @@ global Hungarian matching; no motion model). ``configs/tracker/default.yaml`` sp
 YAML layout (every key optional; unknown keys are errors)::
 
     classes:
-      car:        {score_threshold: 0.85, min_mask_area: 10, max_embedding_distance: 1.0, keep_alive: 4}
-      pedestrian: {score_threshold: 0.94, min_mask_area: 10, max_embedding_distance: 1.0, keep_alive: 6}
+      car:        {score_threshold: 0.85, min_mask_area: 10, max_embedding_distance: 1.0, keep_alive: 4,
+                   low_score_threshold: 1.0}   # < score_threshold: ByteTrack's second association
+      pedestrian: {score_threshold: 0.94, min_mask_area: 10, max_embedding_distance: 1.0, keep_alive: 6,
+                   low_score_threshold: 1.0}
     embedding_update: last      # last | ema
     ema_momentum: 0.9           # weight of the track's old vector in the EMA
     matching: global            # global | cascade
@@ -22,6 +24,7 @@ YAML layout (every key optional; unknown keys are errors)::
     std_weight_velocity: 0.05
     std_weight_aspect: 0.2
     overlap_priority: score     # score | nearest: who keeps a pixel two output masks claim
+    low_score_min_iou: 0.3      # mask IoU gate of the second association
 """
 
 from __future__ import annotations
@@ -70,6 +73,11 @@ class ClassTrackerConfig:
     # A track unmatched for more than this many consecutive frames is deleted; a gap of up to
     # keep_alive frames keeps the id.
     keep_alive: int = 4
+    # ByteTrack's second association: detections scoring in [low_score_threshold, score_threshold)
+    # never start a track, but may continue one seen in the previous frame that no confident
+    # detection continued (an object fading into an occlusion scores low). 1.0 (or anything at or
+    # above score_threshold) turns it off.
+    low_score_threshold: float = 1.0
 
 
 def _default_classes() -> dict[int, ClassTrackerConfig]:
@@ -117,6 +125,9 @@ class TrackerConfig:
     # is the nearer one and occludes the other, whose visible part is what MOTS annotates; a
     # mask head that fills an occluded object's box then loses the occluder's pixels to it.
     overlap_priority: str = "score"
+    # The second association (``low_score_threshold``) only pairs a track with a detection whose
+    # mask overlaps the track's last mask by at least this IoU (ByteTrack gates by box IoU).
+    low_score_min_iou: float = 0.3
 
     def __post_init__(self) -> None:
         self.validate()
@@ -145,6 +156,7 @@ class TrackerConfig:
             _check_int(fail, f"classes.{name}.min_mask_area", cc.min_mask_area, 0)
             _check_number(fail, f"classes.{name}.max_embedding_distance", cc.max_embedding_distance, 0.0, math.inf, open_low=True)
             _check_int(fail, f"classes.{name}.keep_alive", cc.keep_alive, 0)
+            _check_number(fail, f"classes.{name}.low_score_threshold", cc.low_score_threshold, 0.0, 1.0)
         if self.embedding_update not in EMBEDDING_UPDATES:
             fail("embedding_update", f"expected one of {list(EMBEDDING_UPDATES)}, got {self.embedding_update!r}")
         _check_number(fail, "ema_momentum", self.ema_momentum, 0.0, 1.0)
@@ -163,6 +175,7 @@ class TrackerConfig:
             fail("nsa", "the NSA measurement noise needs kalman: true")
         _check_number(fail, "gating_threshold", self.gating_threshold, 0.0, math.inf, open_low=True)
         _check_number(fail, "mask_iou_weight", self.mask_iou_weight, 0.0, 1.0)
+        _check_number(fail, "low_score_min_iou", self.low_score_min_iou, 0.0, 1.0)
         _check_number(fail, "std_weight_position", self.std_weight_position, 0.0, math.inf, open_low=True)
         _check_number(fail, "std_weight_velocity", self.std_weight_velocity, 0.0, math.inf, open_low=True)
         _check_number(fail, "std_weight_aspect", self.std_weight_aspect, 0.0, math.inf, open_low=True)

@@ -68,6 +68,8 @@ class Tracker:
             matches, unmatched_tracks, unmatched_dets = self._match(track_indices, dets, options)
             for ti, di in matches:
                 self._update_track(self.tracks[ti], dets, di)
+            if options.low_score_threshold < options.score_threshold:
+                unmatched_tracks = self._continue_with_low_scores(detections, areas, class_id, options, unmatched_tracks)
             for ti in unmatched_tracks:
                 self.tracks[ti].mark_missed()
             for di in unmatched_dets:
@@ -105,6 +107,49 @@ class Tracker:
         """This class's detections that pass the score and mask-area (``areas [N]``) thresholds."""
         keep = (detections.labels == class_id) & (detections.scores >= options.score_threshold) & (areas >= options.min_mask_area)
         return detections.select(np.flatnonzero(keep))
+
+    def _continue_with_low_scores(
+        self,
+        detections: FrameDetections,
+        areas: np.ndarray,
+        class_id: int,
+        options: ClassTrackerConfig,
+        unmatched_tracks: Sequence[int],
+    ) -> list[int]:
+        """ByteTrack's second association: this class's detections scoring in
+        ``[low_score_threshold, score_threshold)`` continue the unmatched tracks seen in the
+        previous frame (same cost as the first pass, plus the ``low_score_min_iou`` mask gate).
+        Returns the tracks still unmatched; low-scoring detections left over are dropped."""
+        candidates = [ti for ti in unmatched_tracks if self.tracks[ti].time_since_update == 1]
+        if not candidates:
+            return list(unmatched_tracks)
+        keep = (
+            (detections.labels == class_id)
+            & (detections.scores >= options.low_score_threshold)
+            & (detections.scores < options.score_threshold)
+            & (areas >= options.min_mask_area)
+        )
+        low = detections.select(np.flatnonzero(keep))
+        if len(low) == 0:
+            return list(unmatched_tracks)
+        min_iou = self.config.low_score_min_iou
+
+        def cost_fn(track_indices: Sequence[int], det_indices: Sequence[int]) -> np.ndarray:
+            cost = self._cost(track_indices, low, det_indices, options)
+            tracks = [self.tracks[i] for i in track_indices]
+            for t in tracks:
+                if t.mask_box is None:
+                    t.mask_box = mask_boxes(t.mask[None])[0]
+            det_masks = low.masks[np.asarray(det_indices, dtype=np.int64)]
+            iou = mask_iou(np.stack([t.mask for t in tracks]), det_masks, np.stack([t.mask_box for t in tracks]))
+            cost[iou < min_iou] = np.inf
+            return cost
+
+        matches, _, _ = min_cost_matching(cost_fn, MAX_COST, candidates, list(range(len(low))))
+        for ti, di in matches:
+            self._update_track(self.tracks[ti], low, di)
+        matched = {ti for ti, _ in matches}
+        return [ti for ti in unmatched_tracks if ti not in matched]
 
     def _match(self, track_indices: Sequence[int], dets: FrameDetections, options: ClassTrackerConfig) -> AssignmentResult:
         def cost_fn(tracks: Sequence[int], det_indices: Sequence[int]) -> np.ndarray:
