@@ -61,7 +61,8 @@ model:
       box_batch_size_per_image: 64   # the FPN box head is cheap (C4 ran conv5 per RoI)
       box_positive_fraction: 0.5
       mask_head_channels: 32
-      mask_rois_per_image: 8         # of up to 32 positives per frame (<= 6 objects): 1.33x faster steps
+      mask_rois_per_image: 8         # of up to 32 positives per frame (<= 6 objects), spread over the
+                                     # objects: 1.33x faster steps
       # The mask head also sees the frame's pixels (MaskDetailHead; +4% step time). Same config and
       # time box, car / pedestrian sMOTSA 57.4 / 60.5 -> 72.9 / 72.7, MOTSP 83.1 / 79.3 -> 87.3 / 86.1:
       # at stride 4 a 15-px-wide pedestrian covers four feature cells, the pixels give its edges.
@@ -72,7 +73,9 @@ model:
       loss_rpn_box_reg: 1.0
       loss_classifier: 1.0
       loss_box_reg: 1.0
-      loss_mask: 1.0
+      loss_mask: 2.0         # mask quality limits MOTSP. 1.0 -> 2.0, one run each, car / pedestrian: on the
+                             # val split MOTSP 87.6 / 84.0 -> 87.8 / 84.9, sMOTSA 70.05 / 74.81 -> 70.16 / 73.77;
+                             # on unseen sequences 400-415 sMOTSA 72.8 / 57.5 -> 75.7 / 57.3
       loss_association: 1.0
     optimizer: adam
     lr: 3.0e-3   # demo runs, car/ped sMOTSA: 2e-3 68.6/71.4, 3e-3 70.7/72.0 and 67.5/67.8, 4e-3 61.5/66.2
