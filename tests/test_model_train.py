@@ -131,7 +131,7 @@ def test_mask_refine_head_starts_as_upsampling_and_doubles_the_mask_side():
     assert out.shape == (2, 3, 56, 56)
     upsampled = torch.nn.functional.interpolate(logits, size=[56, 56], mode="bilinear", align_corners=False)
     assert torch.equal(out, upsampled)  # zero-initialised correction
-    torch.nn.init.normal_(head.conv_b.weight, std=0.1)
+    torch.nn.init.normal_(head.correct.conv_b.weight, std=0.1)
     inside = image.clone()
     inside[0, :, 10:20, 8:16] = 1.0 - inside[0, :, 10:20, 8:16]
     changed, before = head(logits, inside, boxes), head(logits, image, boxes)

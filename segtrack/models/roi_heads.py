@@ -119,7 +119,26 @@ class FPNMaskHead(nn.Module):
         return self.relu(self.up(self.convs(x)))
 
 
-class MaskDetailHead(nn.Module):
+class PixelResidual(nn.Module):
+    """x [R, C, S, S] + an S x S RoIAlign of the frame's pixels in each RoI -> x corrected:
+    ``x + conv_b(relu(conv_a([x, pixels])))`` with ``conv_b`` zero-initialised, so the block starts
+    as the identity. The pixels are sampled at stride 1, finer than any feature map."""
+
+    def __init__(self, channels: int, hidden: int, image_channels: int = 3) -> None:
+        super().__init__()
+        self.conv_a = nn.Conv2d(channels + image_channels, hidden, 3, padding=1)
+        self.conv_b = nn.Conv2d(hidden, channels, 3, padding=1)
+        nn.init.kaiming_normal_(self.conv_a.weight, mode="fan_out", nonlinearity="relu")
+        nn.init.zeros_(self.conv_a.bias)
+        nn.init.zeros_(self.conv_b.weight)
+        nn.init.zeros_(self.conv_b.bias)
+
+    def forward(self, x: Tensor, image: Tensor, boxes: List[Tensor]) -> Tensor:
+        pixels = pool_rois(image, boxes_to_rois(boxes).to(image.dtype), x.shape[-1], 1.0, 2).to(x.dtype)
+        return x + self.conv_b(torch.relu(self.conv_a(torch.cat([x, pixels], dim=1))))
+
+
+class MaskDetailHead(PixelResidual):
     """Mask features [R, C, M, M] + the frame's pixels inside each RoI -> refined [R, C, M, M].
 
     The pixels are a M x M RoIAlign of the (normalised) input frame at stride 1, i.e. finer than
@@ -131,44 +150,26 @@ class MaskDetailHead(nn.Module):
     """
 
     def __init__(self, channels: int, image_channels: int = 3) -> None:
-        super().__init__()
-        self.conv_a = nn.Conv2d(channels + image_channels, channels, 3, padding=1)
-        self.conv_b = nn.Conv2d(channels, channels, 3, padding=1)
-        nn.init.kaiming_normal_(self.conv_a.weight, mode="fan_out", nonlinearity="relu")
-        nn.init.zeros_(self.conv_a.bias)
-        nn.init.zeros_(self.conv_b.weight)
-        nn.init.zeros_(self.conv_b.bias)
-
-    def forward(self, mask_features: Tensor, image: Tensor, boxes: List[Tensor]) -> Tensor:
-        size = mask_features.shape[-1]
-        pixels = pool_rois(image, boxes_to_rois(boxes).to(image.dtype), size, 1.0, 2).to(mask_features.dtype)
-        x = torch.relu(self.conv_a(torch.cat([mask_features, pixels], dim=1)))
-        return mask_features + self.conv_b(x)
+        super().__init__(channels, channels, image_channels)
 
 
 class MaskRefineHead(nn.Module):
     """Mask logits [R, K, M, M] + the frame's pixels -> logits [R, K, 2M, 2M].
 
-    Bilinear 2x upsampling of the logits plus a small residual correction from a 2M x 2M RoIAlign
-    of the pixels: ``up + conv_b(relu(conv_a([up, pixels])))``, ``conv_b`` zero-initialised (the
-    head starts as plain upsampling). At 28x28 a 50-px-wide car gets one mask cell per 1.8 px;
-    a 56x56 mask has a cell per pixel, and the convs see few channels, so they cost little.
+    Bilinear 2x upsampling of the logits, then a :class:`PixelResidual` correction from a 2M x 2M
+    RoIAlign of the pixels (it starts as plain upsampling). At 28x28 a 50-px-wide car gets one
+    mask cell per 1.8 px; a 56x56 mask has a cell per pixel, and the convs see few channels, so
+    they cost little.
     """
 
     def __init__(self, num_classes: int, image_channels: int = 3, channels: int = 16) -> None:
         super().__init__()
-        self.conv_a = nn.Conv2d(num_classes + image_channels, channels, 3, padding=1)
-        self.conv_b = nn.Conv2d(channels, num_classes, 3, padding=1)
-        nn.init.kaiming_normal_(self.conv_a.weight, mode="fan_out", nonlinearity="relu")
-        nn.init.zeros_(self.conv_a.bias)
-        nn.init.zeros_(self.conv_b.weight)
-        nn.init.zeros_(self.conv_b.bias)
+        self.correct = PixelResidual(num_classes, channels, image_channels)
 
     def forward(self, mask_logits: Tensor, image: Tensor, boxes: List[Tensor]) -> Tensor:
         size = mask_logits.shape[-1] * 2
         up = F.interpolate(mask_logits, size=[size, size], mode="bilinear", align_corners=False)
-        pixels = pool_rois(image, boxes_to_rois(boxes).to(image.dtype), size, 1.0, 2).to(up.dtype)
-        return up + self.conv_b(torch.relu(self.conv_a(torch.cat([up, pixels], dim=1))))
+        return self.correct(up, image, boxes)
 
 
 class ClassAgnosticBoxPredictor(nn.Module):
