@@ -63,7 +63,7 @@ class Tracker:
             track.predict(self.kalman)
         areas = detections.mask_areas()
         for class_id, options in self.config.classes.items():
-            dets = self._filter_detections(detections, areas, class_id, options)
+            dets = self._filter_detections(detections, areas, class_id, options, options.score_threshold)
             track_indices = [i for i, t in enumerate(self.tracks) if t.class_id == class_id]
             matches, unmatched_tracks, unmatched_dets = self._match(track_indices, dets, options)
             for ti, di in matches:
@@ -102,11 +102,26 @@ class Tracker:
 
     @staticmethod
     def _filter_detections(
-        detections: FrameDetections, areas: np.ndarray, class_id: int, options: ClassTrackerConfig
+        detections: FrameDetections,
+        areas: np.ndarray,
+        class_id: int,
+        options: ClassTrackerConfig,
+        min_score: float,
+        below_score: float = float("inf"),
     ) -> FrameDetections:
-        """This class's detections that pass the score and mask-area (``areas [N]``) thresholds."""
-        keep = (detections.labels == class_id) & (detections.scores >= options.score_threshold) & (areas >= options.min_mask_area)
+        """This class's detections scoring in ``[min_score, below_score)`` whose mask (``areas [N]``)
+        passes the class's minimum area."""
+        scores = detections.scores
+        keep = (detections.labels == class_id) & (scores >= min_score) & (scores < below_score) & (areas >= options.min_mask_area)
         return detections.select(np.flatnonzero(keep))
+
+    @staticmethod
+    def _last_masks(tracks: Sequence[Track]) -> tuple[np.ndarray, np.ndarray]:
+        """The tracks' last masks ``[T, H, W]`` and their tight boxes (computed once per matched mask)."""
+        for t in tracks:
+            if t.mask_box is None:
+                t.mask_box = mask_boxes(t.mask[None])[0]
+        return np.stack([t.mask for t in tracks]), np.stack([t.mask_box for t in tracks])
 
     def _continue_with_low_scores(
         self,
@@ -123,25 +138,15 @@ class Tracker:
         candidates = [ti for ti in unmatched_tracks if self.tracks[ti].time_since_update == 1]
         if not candidates:
             return list(unmatched_tracks)
-        keep = (
-            (detections.labels == class_id)
-            & (detections.scores >= options.low_score_threshold)
-            & (detections.scores < options.score_threshold)
-            & (areas >= options.min_mask_area)
-        )
-        low = detections.select(np.flatnonzero(keep))
+        low = self._filter_detections(detections, areas, class_id, options, options.low_score_threshold, options.score_threshold)
         if len(low) == 0:
             return list(unmatched_tracks)
         min_iou = self.config.low_score_min_iou
 
         def cost_fn(track_indices: Sequence[int], det_indices: Sequence[int]) -> np.ndarray:
             cost = self._cost(track_indices, low, det_indices, options)
-            tracks = [self.tracks[i] for i in track_indices]
-            for t in tracks:
-                if t.mask_box is None:
-                    t.mask_box = mask_boxes(t.mask[None])[0]
-            det_masks = low.masks[np.asarray(det_indices, dtype=np.int64)]
-            iou = mask_iou(np.stack([t.mask for t in tracks]), det_masks, np.stack([t.mask_box for t in tracks]))
+            masks, boxes = self._last_masks([self.tracks[i] for i in track_indices])
+            iou = mask_iou(masks, low.masks[np.asarray(det_indices, dtype=np.int64)], boxes)
             cost[iou < min_iou] = np.inf
             return cost
 
@@ -172,10 +177,8 @@ class Tracker:
             motion = np.stack([self.kalman.gating_distance(t.mean, t.covariance, measurements) for t in tracks])
         iou = None
         if self.config.mask_iou_weight > 0.0:
-            for t in tracks:
-                if t.mask_box is None:  # computed once per matched mask, not once per frame
-                    t.mask_box = mask_boxes(t.mask[None])[0]
-            iou = mask_iou(np.stack([t.mask for t in tracks]), dets.masks[det_idx], np.stack([t.mask_box for t in tracks]))
+            masks, boxes = self._last_masks(tracks)
+            iou = mask_iou(masks, dets.masks[det_idx], boxes)
         return combined_cost(
             appearance,
             options.max_embedding_distance,
