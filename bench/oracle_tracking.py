@@ -16,6 +16,7 @@ counts only ``Tracker.update`` calls.
 
     python bench/oracle_tracking.py                  # 3 val sequences, levels 0 0.5 1
     python bench/oracle_tracking.py --full --json    # all 9 val sequences
+    python bench/oracle_tracking.py --out /tmp/oracle  # also the track files, to diff two versions
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ from pycocotools import mask as mask_utils
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from segtrack.data import CAR, PEDESTRIAN, MotsSequence, read_mots_txt, read_seqmap  # noqa: E402
+from segtrack.data import CAR, PEDESTRIAN, MotsSequence, read_mots_txt, read_seqmap, write_mots_txt  # noqa: E402
 from segtrack.tracking import FrameDetections, Tracker, TrackerConfig, tracked_to_mots  # noqa: E402
 
 DEFAULT_DATA = REPO.parent / "shared" / "data" / "kitti_mots"
@@ -178,6 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--iou-rule", default="trackeval", choices=["trackeval", "mots_tools"])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true", help="print the JSON report only")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="also write the tracks as OUT/<option>/noise<level>/<seq>.txt (a new folder: refused if it exists)")
     args = parser.parse_args(argv)
 
     try:
@@ -198,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     if bad:
         parser.error(f"--options {' '.join(bad)}: unknown; expected some of {' '.join(all_options)}")
     base = Noise(args.drop, args.morph, args.embedding, args.fp)
+    if args.out is not None and args.out.exists():
+        parser.error(f"--out {args.out}: already exists; name a new folder")
 
     gt = {n: read_mots_txt(args.data / "instances_txt" / f"{n}.txt", name=n) for n in names}
     lengths = {n: entries[n].last_frame + 1 for n in names}
@@ -219,6 +224,11 @@ def main(argv: list[str] | None = None) -> int:
                 spent += seconds
                 frames += lengths[n]
             scores = evaluate(gt, results, lengths, iou_rule=args.iou_rule)
+            if args.out is not None:
+                folder = args.out / option / f"noise{level:g}"
+                folder.mkdir(parents=True)
+                for n, seq in results.items():
+                    write_mots_txt(folder / f"{n}.txt", seq)
             row = {
                 "sMOTSA_car": scores["car"]["sMOTSA"],
                 "sMOTSA_pedestrian": scores["pedestrian"]["sMOTSA"],
