@@ -29,7 +29,7 @@ sys.path.insert(0, str(REPO))
 
 from segtrack.data import MotsSequence, SeqmapEntry, read_mots_txt, read_seqmap, write_mots_txt, write_seqmap  # noqa: E402
 from segtrack.data.augment import WindowAugment  # noqa: E402
-from segtrack.data.mots_txt import decode_rles  # noqa: E402
+from segtrack.data.coco_rle import decode_rles  # noqa: E402
 from segtrack.data.window_dataset import MotsWindowDataset  # noqa: E402
 
 

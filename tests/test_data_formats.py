@@ -29,8 +29,8 @@ from segtrack.data import (
     write_png_sequence,
     write_seqmap,
 )
-from segtrack.data.mots_txt import rle_areas
-from segtrack.data.validation import rle_counts_total, rle_counts_totals
+from segtrack.data.coco_rle import rle_areas
+from segtrack.data.rle_counts import rle_counts_total, rle_counts_totals
 
 # ---------------------------------------------------------------------------------------------
 # Real annotations (parsed and validated once per session)

@@ -10,7 +10,7 @@ import pytest
 
 from segtrack.cli import main
 from segtrack.data import CAR, IGNORE, PEDESTRIAN, MotsObject, SeqmapEntry, encode_mask, write_mots_txt, write_seqmap
-from segtrack.data.mots_txt import decode_rles
+from segtrack.data.coco_rle import decode_rles
 
 H, W = 10, 12
 

@@ -10,7 +10,7 @@ import pytest
 from segtrack.cli import main
 from segtrack.data import MotsFormatError, MotsObject, MotsSequence, encode_mask, write_mots_txt, write_seqmap
 from segtrack.data.seqmap import SeqmapEntry
-from segtrack.data.validation import decode_rle_counts
+from segtrack.data.rle_counts import decode_rle_counts
 from segtrack.metrics import evaluate
 
 H, W = 4, 8

@@ -12,9 +12,11 @@ import pytest
 from pycocotools import mask as mask_utils
 
 from segtrack.data import IGNORE, MotsFormatError, MotsObject, MotsSequence, encode_mask, write_mots_txt, write_seqmap
-from segtrack.data.mots_txt import decode_rles
+from segtrack.data.coco_rle import decode_rles
 from segtrack.data.seqmap import SeqmapEntry
-from segtrack.data.validation import MAX_RUN_CHARS, SequenceMasks, decode_rle_counts, rle_counts_total, validate_sequence
+from segtrack.data.rle_counts import MAX_RUN_CHARS, decode_rle_counts, rle_counts_total
+from segtrack.data.sequence_masks import SequenceMasks
+from segtrack.data.validation import validate_sequence
 from segtrack.metrics import evaluate, evaluate_dirs
 from segtrack.metrics.matching import EPS, is_match, prepare_sequence
 

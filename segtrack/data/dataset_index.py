@@ -24,8 +24,11 @@ from pathlib import Path
 from typing import Sequence
 
 from segtrack.data.errors import DatasetLayoutError
-from segtrack.data.mots_txt import MotsSequence, check_frame_base, read_mots_txt
+from segtrack.data.mots_objects import MotsSequence
+from segtrack.data.mots_txt import read_mots_txt
+from segtrack.data.png_format import read_png_sequence
 from segtrack.data.seqmap import SeqmapEntry, read_seqmap
+from segtrack.data.validation import check_frame_base, validate_sequence
 
 IMAGE_LAYOUT = "image_02/<seq>/<frame:06d>.png"
 _FRAME_FILE = re.compile(r"^(\d{6})\.png$")
@@ -245,9 +248,6 @@ class MotsDatasetIndex:
         if path is None:
             seq = MotsSequence(name=name, frames={}, path=None)
         elif self.annotation_kind == "png":
-            from segtrack.data.png_format import read_png_sequence
-            from segtrack.data.validation import validate_sequence
-
             seq = read_png_sequence(path, name)
             if frame_range is not None:
                 check_frame_base(seq, frame_range, self.frame_base, "annotations")

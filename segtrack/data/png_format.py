@@ -5,7 +5,7 @@ region, any other value ``v`` an object with id ``v`` and class ``v // 1000`` (`
 ``2`` pedestrian), as the mots_tools loader reads them. Because the class lives in the value,
 only objects whose ``obj_id // 1000 == class_id`` can be written (ground-truth ids are).
 
-Maps convert to and from :class:`~segtrack.data.mots_txt.MotsObject` (COCO RLE), so everything
+Maps convert to and from :class:`~segtrack.data.mots_objects.MotsObject` (COCO RLE), so everything
 downstream sees one representation.
 """
 
@@ -19,7 +19,8 @@ from typing import Iterable
 import numpy as np
 
 from segtrack.data.errors import MotsFormatError
-from segtrack.data.mots_txt import CLASS_NAMES, IGNORE, IGNORE_ID, MotsObject, MotsSequence, encode_mask
+from segtrack.data.coco_rle import encode_mask
+from segtrack.data.mots_objects import CLASS_NAMES, IGNORE, IGNORE_ID, MotsObject, MotsSequence
 from segtrack.utils.atomic import atomic_write_bytes
 
 _FRAME_FILE = re.compile(r"^(\d+)\.png$")

@@ -14,7 +14,8 @@ import numpy as np
 from pycocotools import mask as mask_utils
 
 from segtrack.data.dataset_index import MotsDatasetIndex
-from segtrack.data.mots_txt import CAR, PEDESTRIAN, MotsSequence, rle_areas
+from segtrack.data.coco_rle import rle_areas
+from segtrack.data.mots_objects import CAR, PEDESTRIAN, MotsSequence
 
 STAT_CLASSES: dict[str, int | None] = {"car": CAR, "pedestrian": PEDESTRIAN, "total": None}
 

@@ -45,7 +45,8 @@ from segtrack.data.augment import (
 )
 from segtrack.data.dataset_index import MotsDatasetIndex
 from segtrack.data.errors import DatasetLayoutError, MotsFormatError
-from segtrack.data.mots_txt import IGNORE, MotsObject, decode_rles
+from segtrack.data.coco_rle import decode_rles
+from segtrack.data.mots_objects import IGNORE, MotsObject
 from segtrack.data.seqmap import SeqmapEntry
 
 Target = dict[str, torch.Tensor]

@@ -25,7 +25,7 @@ import torch
 import torchvision
 
 import segtrack
-from segtrack.data.mots_txt import CLASS_NAMES
+from segtrack.data.mots_objects import CLASS_NAMES
 from segtrack.deploy.deployed_module import DeployedSegTrack
 from segtrack.deploy.load import quiet_jit_deprecation
 from segtrack.deploy.metadata import FORMAT, FORMAT_VERSION, META_FILE, SIGNATURE, metadata_json

@@ -57,7 +57,7 @@ from typing import Any, Sequence
 
 import torch
 
-from segtrack.data.mots_txt import CAR, CLASS_NAMES, PEDESTRIAN
+from segtrack.data.mots_objects import CAR, CLASS_NAMES, PEDESTRIAN
 from segtrack.data.seqmap import SeqmapEntry, write_seqmap
 from segtrack.inference.progress import Progress
 from segtrack.inference.sources import CorruptFrame, EarlyEnd, FrameSource, open_sources

@@ -25,7 +25,7 @@ from typing import Any, Sequence
 
 import torch
 
-from segtrack.data.mots_txt import CAR, CLASS_NAMES, PEDESTRIAN
+from segtrack.data.mots_objects import CAR, CLASS_NAMES, PEDESTRIAN
 from segtrack.inference.sources import open_sources
 from segtrack.models.config import ModelConfig
 from segtrack.pipeline import (

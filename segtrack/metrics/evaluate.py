@@ -13,8 +13,7 @@ from pathlib import Path
 from typing import Iterable
 
 from segtrack.data import CLASS_IDS, DatasetLayoutError, MotsSequence, read_mots_txt, read_seqmap
-from segtrack.data.mots_txt import check_frame_base
-from segtrack.data.validation import validate_sequence
+from segtrack.data.validation import check_frame_base, validate_sequence
 from segtrack.metrics import clear_mots, hota, identity
 from segtrack.metrics.matching import check_iou_rule, prepare_sequence
 from segtrack.metrics.report import build_report

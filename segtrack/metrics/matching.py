@@ -12,7 +12,7 @@ the 0.5 threshold of CLEAR-MOTS, of IDF1 and of the ignore filter; HOTA integrat
 alpha grid (``IoU >= alpha``) under both rules, as HOTA is defined.
 
 Vectorised over the whole sequence, without pycocotools and without a loop over frames: the
-validated masks (:class:`segtrack.data.validation.SequenceMasks`) are sorted foreground pixel
+validated masks (:class:`segtrack.data.sequence_masks.SequenceMasks`) are sorted foreground pixel
 intervals on one axis (frame after frame), disjoint within each side, so every intersection of
 a prediction with a ground-truth mask (or the ignore region) is found with two binary searches
 per interval. IoU is ``intersection / union`` of integer pixel counts divided in float64, exactly
@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from segtrack.data import IGNORE, MotsSequence
-from segtrack.data.validation import SequenceMasks
+from segtrack.data.sequence_masks import SequenceMasks
 
 IOU_RULES = ("trackeval", "mots_tools")
 # TrackEval writes its thresholds with a float epsilon; the same constant keeps ties identical.

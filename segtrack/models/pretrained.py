@@ -45,7 +45,7 @@ import torch
 from torch import Tensor, nn
 from torchvision.models import get_weight
 
-from segtrack.data.mots_txt import CAR, PEDESTRIAN
+from segtrack.data.mots_objects import CAR, PEDESTRIAN
 from segtrack.models.resnet import load_resnet_weights
 
 TORCHVISION_PREFIX = "torchvision:"

@@ -14,7 +14,7 @@ from typing import Protocol, Sequence
 import cv2
 import numpy as np
 
-from segtrack.data.mots_txt import CLASS_NAMES
+from segtrack.data.mots_objects import CLASS_NAMES
 
 
 class TrackedLike(Protocol):

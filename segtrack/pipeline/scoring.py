@@ -13,7 +13,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 from segtrack.data.dataset_index import MotsDatasetIndex
-from segtrack.data.mots_txt import MotsObject, MotsSequence
+from segtrack.data.mots_objects import MotsObject, MotsSequence
 from segtrack.metrics import evaluate
 from segtrack.pipeline.detections import CompactDetections, DetectionCollector, FrameEntry
 from segtrack.tracking import TrackedObject, Tracker, TrackerConfig, tracked_to_mots

@@ -41,7 +41,7 @@ from typing import Any, Mapping
 import yaml
 
 from segtrack.data.errors import undecodable_byte
-from segtrack.data.mots_txt import CAR, CLASS_IDS, CLASS_NAMES, PEDESTRIAN
+from segtrack.data.mots_objects import CAR, CLASS_IDS, CLASS_NAMES, PEDESTRIAN
 
 #: 95 % quantile of the chi-square distribution with 4 degrees of freedom (the measurement
 #: space (cx, cy, aspect, h) of the Kalman filter): the gate on the squared Mahalanobis distance.

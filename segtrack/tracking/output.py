@@ -7,7 +7,8 @@ from typing import Sequence
 
 import numpy as np
 
-from segtrack.data.mots_txt import IGNORE_ID, MotsObject, encode_mask
+from segtrack.data.coco_rle import encode_mask
+from segtrack.data.mots_objects import IGNORE_ID, MotsObject
 
 
 @dataclass

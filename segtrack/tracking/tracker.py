@@ -12,7 +12,7 @@ from typing import Sequence
 
 import numpy as np
 
-from segtrack.data.mots_txt import IGNORE_ID
+from segtrack.data.mots_objects import IGNORE_ID
 from segtrack.tracking.config import ClassTrackerConfig, TrackerConfig
 from segtrack.tracking.detections import FrameDetections
 from segtrack.tracking.kalman_filter import KalmanFilter, xyxy_to_xyah
