@@ -9,7 +9,7 @@ association head and shares conv5 between the box and mask branches in the C4 la
 - FPN: RoIAlign 7x7 -> two FC layers (torchvision `TwoMLPHead`) -> class + box; RoIAlign 14x14 ->
   four 3x3 convs (torchvision `MaskRCNNHeads`) -> one deconv -> 28x28 mask features.
 - Optional (`mask_image_detail`, either layout): `MaskDetailHead` fuses the 28x28 mask features
-  with the frame's pixels inside the RoI (`features["image"]`, put there by `SegTrackNet`).
+  with the frame's pixels inside the RoI (the normalised input frames, `forward`'s `images`).
 - Optional (`mask_resolution: 56`): `MaskRefineHead` upsamples the 28x28 mask logits to 56x56 and
   corrects them from the pixels; the mask loss and the output masks are then 56x56.
 
@@ -22,7 +22,10 @@ objects, `balanced_subset`). Sampled RoIs labelled background whose box lies mos
 (> `ignore_overlap`) inside the frame's ignore mask become "don't care" (never sampled).
 Association vectors are computed for the same foreground RoIs of every frame; their triplet loss
 runs over the whole window.
-At inference the mask and association branches run on the final detections (after NMS).
+At inference the mask and association branches run on the final detections (after NMS). The
+box head runs on the final boxes a second time only where something reads its output: the conv5
+map of the C4 layout (the mask head's input) or the RoI vectors of `association_source: roi`.
+In the FPN layout with vectors from the mask, nothing does, and the box head runs once.
 """
 
 from typing import Dict, List, Optional, Tuple
@@ -193,7 +196,8 @@ class TrackRoIHeads(RoIHeads):
     """Box/class, mask and association heads.
 
     forward(features: Dict[str, Tensor[T, C, h, w]], proposals: List[Float[P_t, 4]],
-    image_shapes: List[(h, w)], targets) -> (detections, losses).
+    image_shapes: List[(h, w)], targets, images: Tensor[T, 3, H, W] (the normalised, padded input
+    frames; needed by a mask detail or refine head)) -> (detections, losses).
     Training: detections [], losses {loss_classifier, loss_box_reg, loss_mask, loss_association}.
     Eval: per frame {boxes [N,4], labels [N], scores [N], masks [N,1,M,M] probabilities in box
     coordinates (M = 28, or 56 with a refine head; pasted to the image by the transform),
@@ -282,10 +286,16 @@ class TrackRoIHeads(RoIHeads):
         return proposals, matched_idxs, labels, regression_targets
 
     def _mask_features(
-        self, features: Dict[str, Tensor], boxes: List[Tensor], image_shapes: List[Tuple[int, int]], box_map: Tensor
+        self,
+        features: Dict[str, Tensor],
+        boxes: List[Tensor],
+        image_shapes: List[Tuple[int, int]],
+        box_map: Tensor,
+        images: Optional[Tensor],
     ) -> Tensor:
         """Mask features [R, C, 28, 28]: from the conv5 map (C4) or a 14x14 RoIAlign (FPN), refined
-        with the frame's pixels (``features["image"]``) when the heads have a mask detail head."""
+        with the frame's pixels (``images``, the normalised input frames) when the heads have a mask
+        detail head."""
         if self.mask_roi_pool is not None:
             x = self.mask_roi_pool(features, boxes, image_shapes)
         else:
@@ -295,9 +305,9 @@ class TrackRoIHeads(RoIHeads):
         x = self.mask_head(x)
         detail = self.mask_detail
         if detail is not None:
-            if "image" not in features:
-                raise RuntimeError("TrackRoIHeads: the mask detail head needs features['image'] (the input frames)")
-            x = detail(x, features["image"], boxes)
+            if images is None:
+                raise RuntimeError("TrackRoIHeads: the mask detail head needs the input frames (images)")
+            x = detail(x, images, boxes)
         return x
 
     def _mask_logits(self, mask_features: Tensor) -> Tensor:
@@ -305,14 +315,14 @@ class TrackRoIHeads(RoIHeads):
             return self.mask_predictor(mask_features)
         raise RuntimeError("TrackRoIHeads needs a mask predictor")
 
-    def _refined(self, mask_logits: Tensor, features: Dict[str, Tensor], boxes: List[Tensor]) -> Tensor:
+    def _refined(self, mask_logits: Tensor, images: Optional[Tensor], boxes: List[Tensor]) -> Tensor:
         """The output-resolution logits: ``mask_logits`` itself, or 2x finer with a refine head."""
         refine = self.mask_refine
         if refine is None:
             return mask_logits
-        if "image" not in features:
-            raise RuntimeError("TrackRoIHeads: the mask refine head needs features['image'] (the input frames)")
-        return refine(mask_logits, features["image"], boxes)
+        if images is None:
+            raise RuntimeError("TrackRoIHeads: the mask refine head needs the input frames (images)")
+        return refine(mask_logits, images, boxes)
 
     def _embed(self, box_repr: Tensor, mask_features: Tensor, mask_prob: Tensor) -> Tensor:
         """Association vectors [R, D] from box features (roi) or mask-weighted mask features (mask).
@@ -329,6 +339,7 @@ class TrackRoIHeads(RoIHeads):
         proposals: List[Tensor],
         image_shapes: List[Tuple[int, int]],
         targets: Optional[List[Dict[str, Tensor]]] = None,
+        images: Optional[Tensor] = None,
     ) -> Tuple[List[Dict[str, Tensor]], Dict[str, Tensor]]:
         result: List[Dict[str, Tensor]] = []
         losses: Dict[str, Tensor] = {}
@@ -359,11 +370,11 @@ class TrackRoIHeads(RoIHeads):
                 offset += proposals[i].shape[0]
             flat = torch.cat(flat_pos)
             pos_map = box_map[flat] if self.mask_roi_pool is None else box_map
-            mask_features = self._mask_features(features, pos_proposals, image_shapes, pos_map)
+            mask_features = self._mask_features(features, pos_proposals, image_shapes, pos_map, images)
             mask_logits = self._mask_logits(mask_features)
             gt_masks = [t["masks"] for t in targets]
             gt_labels = [t["labels"] for t in targets]
-            output_logits = self._refined(mask_logits, features, pos_proposals)
+            output_logits = self._refined(mask_logits, images, pos_proposals)
             loss_mask = mask_loss(output_logits, pos_proposals, gt_masks, gt_labels, pos_matched)
 
             all_labels = torch.cat(pos_labels)
@@ -384,16 +395,20 @@ class TrackRoIHeads(RoIHeads):
         box_repr, _ = self.box_head(self.box_roi_pool(features, proposals, image_shapes))
         class_logits, box_regression = self.box_predictor(box_repr)
         boxes, scores, labels = self.postprocess_detections(class_logits, box_regression, proposals, image_shapes)
-        # mask and association branches on the final boxes (as Mask R-CNN / Track R-CNN at test time)
-        det_repr, det_map = self.box_head(self.box_roi_pool(features, boxes, image_shapes))
-        mask_features = self._mask_features(features, boxes, image_shapes, det_map)
+        # mask and association branches on the final boxes (as Mask R-CNN / Track R-CNN at test time);
+        # the second box-head pass only where its output is read (C4's conv5 map, RoI vectors)
+        if self.mask_roi_pool is None or not self.mask_source:
+            det_repr, det_map = self.box_head(self.box_roi_pool(features, boxes, image_shapes))
+        else:
+            det_repr, det_map = box_repr.new_zeros((0,)), box_repr.new_zeros((0,))
+        mask_features = self._mask_features(features, boxes, image_shapes, det_map, images)
         mask_logits = self._mask_logits(mask_features)
         # the association vectors pool the mask features with the probabilities at their size
         pool_probs = maskrcnn_inference(mask_logits, labels)
         embeddings = self._embed(det_repr, mask_features, torch.cat(pool_probs))
         mask_probs = pool_probs
         if self.mask_refine is not None:
-            mask_probs = maskrcnn_inference(self._refined(mask_logits, features, boxes), labels)
+            mask_probs = maskrcnn_inference(self._refined(mask_logits, images, boxes), labels)
         counts = [b.shape[0] for b in boxes]
         per_image = embeddings.split(counts, dim=0)
         for i in range(len(boxes)):

@@ -92,8 +92,10 @@ class SegTrackNet(nn.Module):
         features = self.backbone(image_list.tensors)
         features, new_state = self._temporal(features, state, keep)
         proposals, rpn_losses = self.rpn(image_list, features, targets)
-        features["image"] = image_list.tensors  # for the mask detail head (pools by level name otherwise)
-        detections, head_losses = self.roi_heads(features, proposals, image_list.image_sizes, targets)
+        # the frames' pixels go to the heads beside the features (a mask detail/refine head reads them)
+        detections, head_losses = self.roi_heads(
+            features, proposals, image_list.image_sizes, targets, image_list.tensors
+        )
         losses: Dict[str, Tensor] = {}
         if self.training:
             losses.update(rpn_losses)
