@@ -1,4 +1,5 @@
-"""Data layer: MOTS text and PNG formats, seqmaps, validation, dataset index, window dataset.
+"""Data layer: MOTS objects, their text and PNG formats, seqmaps, validation, dataset index,
+window dataset.
 
 Everything except the window dataset is torch-free; ``MotsWindowDataset``, ``collate_windows``
 and ``WindowAugment`` are imported on first use so that ``segtrack stats`` and the tracker never

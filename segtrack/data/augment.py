@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import torch.utils.data
 
 # cv2.resize handles at most this many channels at once (CV_CN_MAX).
 _CV_MAX_CHANNELS = 512
@@ -83,7 +84,7 @@ class WindowAugment:
         self.gamma = float(gamma)
         self.seed = seed
         self._generator = generator
-        self._generator_key: tuple | None = None
+        self._generator_key: tuple[int, ...] | None = None
 
     def _rng(self) -> np.random.Generator:
         if self._generator is not None and self._generator_key is None:
@@ -116,19 +117,12 @@ class WindowAugment:
 
 def _worker_key(seed: int | None) -> tuple[int, ...]:
     """Identifies the random stream of this process: ``(seed, worker id)`` or torch's worker seed."""
-    try:
-        import torch.utils.data
-
-        worker = torch.utils.data.get_worker_info()
-    except ImportError:  # pragma: no cover - torch is a dependency; keep the module usable without
-        worker = None
+    worker = torch.utils.data.get_worker_info()
     if seed is not None:
         # SeedSequence entropy must be non-negative: worker ids shift by one, 0 = main process.
         return (seed, 0 if worker is None else worker.id + 1)
     if worker is not None:
         return (worker.seed,)
-    import torch
-
     return (torch.initial_seed(),)
 
 

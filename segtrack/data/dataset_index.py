@@ -21,7 +21,7 @@ import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Literal, Sequence
 
 from segtrack.data.errors import DatasetLayoutError
 from segtrack.data.mots_objects import MotsSequence
@@ -113,7 +113,7 @@ class MotsDatasetIndex:
 
     # -- discovery -------------------------------------------------------------------------
 
-    def _find_annotations(self) -> tuple[Path | None, str | None]:
+    def _find_annotations(self) -> tuple[Path | None, Literal["txt", "png"] | None]:
         if (self.root / "instances_txt").is_dir():
             return self.root / "instances_txt", "txt"
         if any(self.root.glob("*.txt")):

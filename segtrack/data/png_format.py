@@ -105,7 +105,7 @@ def instance_map_from_objects(objects: Iterable[MotsObject], height: int, width:
 
 def write_instance_png(path: str | os.PathLike, objects: Iterable[MotsObject], height: int, width: int) -> None:
     """Write one frame's objects as a 16-bit PNG map, atomically."""
-    import cv2
+    import cv2  # as in read_instance_map: importing segtrack.data stays light
 
     array = instance_map_from_objects(objects, height, width)
     ok, buffer = cv2.imencode(".png", array)

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Sequence, TypedDict
 
 import cv2
 import numpy as np
@@ -43,14 +43,23 @@ from segtrack.data.augment import (
     photometric_lut,
     scaled_size,
 )
+from segtrack.data.coco_rle import decode_rles
 from segtrack.data.dataset_index import MotsDatasetIndex
 from segtrack.data.errors import DatasetLayoutError, MotsFormatError
-from segtrack.data.coco_rle import decode_rles
 from segtrack.data.mots_objects import IGNORE, MotsObject
 from segtrack.data.seqmap import SeqmapEntry
 
 Target = dict[str, torch.Tensor]
-Window = tuple[torch.Tensor, list[Target], dict]
+
+
+class WindowInfo(TypedDict):
+    """Where a window comes from: its sequence and 0-based frame numbers."""
+
+    sequence: str
+    frames: list[int]
+
+
+Window = tuple[torch.Tensor, list[Target], WindowInfo]
 
 
 @dataclass(frozen=True)
@@ -181,7 +190,7 @@ class MotsWindowDataset(torch.utils.data.Dataset):
             for channel, plane in zip((2, 1, 0), cv2.split(np.ascontiguousarray(image))):
                 cv2.LUT(plane, lut, dst=frames_out[t, channel])
             targets.append(_frame_target(instances, masks, size))
-        info = {"sequence": spec.sequence, "frames": list(spec.frames)}
+        info: WindowInfo = {"sequence": spec.sequence, "frames": list(spec.frames)}
         return torch.from_numpy(frames_out), targets, info
 
 
