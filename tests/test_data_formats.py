@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import os
 import random
+import threading
 from collections import Counter
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -244,8 +247,6 @@ def test_png_round_trip(tmp_path: Path) -> None:
     ]
     path = tmp_path / "000003.png"
     write_instance_png(path, objs, H, W)
-    import cv2
-
     raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     assert raw.dtype == np.uint16 and raw.shape == (H, W)
     assert raw[0, 0] == 1002 and raw[5, 7] == 10000 and raw[2, 5] == 0
@@ -267,8 +268,6 @@ def test_png_sequence_round_trip_real(real_sequences: dict[str, MotsSequence], t
 
 
 def test_png_bad_class_and_bad_ids(tmp_path: Path) -> None:
-    import cv2
-
     array = np.zeros((H, W), np.uint16)
     array[0, 0] = 3001
     cv2.imwrite(str(tmp_path / "000000.png"), array)
@@ -294,9 +293,6 @@ def test_index_reads_png_maps(tmp_path: Path) -> None:
 
 def test_seqmap_from_a_pipe_and_a_folder(tmp_path: Path) -> None:
     # Regression: `--seqmap <(...)` (a FIFO) was "seqmap file not found", and so was a folder.
-    import os
-    import threading
-
     fifo = tmp_path / "s.fifo"
     os.mkfifo(fifo)
     writer = threading.Thread(target=lambda: fifo.write_text("0002 empty 000000 000232\n"), daemon=True)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from segtrack.cli import main
-from segtrack.data import CAR, IGNORE, PEDESTRIAN, MotsObject, SeqmapEntry, encode_mask, write_mots_txt, write_seqmap
+from segtrack.data import CAR, IGNORE, PEDESTRIAN, MotsObject, SeqmapEntry, encode_mask, read_mots_txt, write_mots_txt, write_seqmap
 from segtrack.data.coco_rle import decode_rles
 
 H, W = 10, 12
@@ -65,8 +65,6 @@ def test_stats_bad_input_is_a_clear_error(tmp_path: Path, capsys: pytest.Capture
 
 
 def test_stats_real_sequence(kitti_mots_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from segtrack.data import read_mots_txt
-
     write_seqmap(tmp_path / "one.seqmap", [SeqmapEntry("0014", 0, 105)])
     stats = _run_json(capsys, "--annotations", str(kitti_mots_dir), "--seqmap", str(tmp_path / "one.seqmap"))
     assert list(stats["sequences"]) == ["0014"]
