@@ -26,7 +26,6 @@ import dataclasses
 import json
 import sys
 import time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -39,7 +38,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from segtrack.data import CAR, PEDESTRIAN, MotsSequence, read_mots_txt, read_seqmap, write_mots_txt  # noqa: E402
-from segtrack.tracking import FrameDetections, Tracker, TrackerConfig, tracked_to_mots  # noqa: E402
+from segtrack.tracking import FrameDetections, Tracker, TrackerConfig, decode_rle, tracked_to_mots  # noqa: E402
 
 DEFAULT_DATA = REPO.parent / "shared" / "data" / "kitti_mots"
 # The three shortest val sequences keep the default run to a few minutes on 2 cores.
@@ -83,13 +82,12 @@ class OracleFrame:
     embeddings: np.ndarray  # float32 [N, D]
 
     def decode(self, height: int, width: int) -> FrameDetections:
+        """The frame's detections, masks decoded straight into their box crops (as a detector
+        that pastes its masks into their boxes hands them over)."""
         if not self.rles:
             return FrameDetections.empty(height, width, EMBEDDING_DIM)
-        with warnings.catch_warnings():
-            # pycocotools' decode trips NumPy 2's __array__(copy=...) deprecation; not ours to fix.
-            warnings.simplefilter("ignore", DeprecationWarning)
-            masks = mask_utils.decode(self.rles).transpose(2, 0, 1).astype(bool)
-        return FrameDetections(self.boxes, self.labels, self.scores, masks, self.embeddings)
+        crops = [decode_rle(rle) for rle in self.rles]
+        return FrameDetections(self.boxes, self.labels, self.scores, crops, self.embeddings)
 
 
 def _box(rle: dict) -> np.ndarray:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 
 import numpy as np
 import pytest
@@ -300,7 +299,7 @@ def test_bad_frames_raise_clear_errors() -> None:
         tracker.update(FrameDetections.empty(H + 1, W, D))
     with pytest.raises(ValueError, match="5-d embeddings"):
         f = frame(det(CAR, (1, 1, 8, 8), A))
-        tracker.update(dataclasses.replace(f, embeddings=np.zeros((1, 5), np.float32)))
+        tracker.update(FrameDetections(f.boxes, f.labels, f.scores, f.crops, np.zeros((1, 5), np.float32)))
     with pytest.raises(TypeError, match="FrameDetections"):
         tracker.update({"boxes": []})
 

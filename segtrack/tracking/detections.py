@@ -2,15 +2,18 @@
 
 ``FrameDetections`` is the single input type of :meth:`segtrack.tracking.Tracker.update`. It is
 built either directly from arrays or from one frame of the network's eval output
-(:meth:`FrameDetections.from_network`).
+(:meth:`FrameDetections.from_network`). Masks are held as box crops
+(:class:`~segtrack.tracking.masks.MaskCrop`), so the tracker's work follows the objects' size,
+not the frame's; give crops directly where the masks come as crops (RLE, a paste into the box).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
+
+from segtrack.tracking.masks import MaskCrop, crops_from_masks, stack_masks
 
 
 def _as_array(value: object, name: str) -> np.ndarray:
@@ -21,7 +24,6 @@ def _as_array(value: object, name: str) -> np.ndarray:
         raise TypeError(f"FrameDetections: {name} cannot be converted to a NumPy array: {err}") from None
 
 
-@dataclass
 class FrameDetections:
     """Detections of one frame.
 
@@ -30,28 +32,50 @@ class FrameDetections:
     - ``boxes``: ``float32 [N, 4]`` as ``x1, y1, x2, y2`` in pixels.
     - ``labels``: ``int64 [N]`` class ids (1 car, 2 pedestrian; other labels are not tracked).
     - ``scores``: ``float32 [N]`` in ``[0, 1]``.
-    - ``masks``: ``bool [N, H, W]`` binary masks at the image size.
+    - ``masks``: binary masks, given either as ``bool [N, H, W]`` frame arrays or as N
+      :class:`~segtrack.tracking.masks.MaskCrop` of one frame size (then ``size = (H, W)`` is
+      needed when N = 0). They are held as crops (:attr:`crops`); the :attr:`masks` property
+      builds the ``[N, H, W]`` array on first use for code that wants frame arrays.
     - ``embeddings``: ``float32 [N, D]`` association vectors (compared by Euclidean distance).
 
     The constructor converts dtypes and checks shapes; a mismatch raises ``ValueError`` naming
     the field and the expected shape. ``N = 0`` is allowed (``masks`` then keeps ``H, W``).
     """
 
-    boxes: np.ndarray
-    labels: np.ndarray
-    scores: np.ndarray
-    masks: np.ndarray
-    embeddings: np.ndarray
+    __slots__ = ("boxes", "labels", "scores", "crops", "embeddings", "_size", "_masks")
 
-    def __post_init__(self) -> None:
-        boxes = _as_array(self.boxes, "boxes").astype(np.float32, copy=False)
-        labels = _as_array(self.labels, "labels")
-        scores = _as_array(self.scores, "scores").astype(np.float32, copy=False)
-        masks = _as_array(self.masks, "masks")
-        embeddings = _as_array(self.embeddings, "embeddings").astype(np.float32, copy=False)
-        if masks.ndim != 3:
-            raise ValueError(f"FrameDetections: masks must be [N, H, W], got shape {tuple(masks.shape)}")
-        n = masks.shape[0]
+    def __init__(
+        self,
+        boxes: object,
+        labels: object,
+        scores: object,
+        masks: object,
+        embeddings: object,
+        size: tuple[int, int] | None = None,
+    ) -> None:
+        boxes = _as_array(boxes, "boxes").astype(np.float32, copy=False)
+        labels = _as_array(labels, "labels")
+        scores = _as_array(scores, "scores").astype(np.float32, copy=False)
+        embeddings = _as_array(embeddings, "embeddings").astype(np.float32, copy=False)
+        full: np.ndarray | None = None
+        if isinstance(masks, (list, tuple)) and all(isinstance(m, MaskCrop) for m in masks):
+            crops = list(masks)
+            if not crops and size is None:
+                raise ValueError("FrameDetections: an empty list of mask crops needs size=(H, W)")
+            sizes = {m.size for m in crops}
+            if size is not None:
+                sizes.add((int(size[0]), int(size[1])))
+            if len(sizes) != 1:
+                raise ValueError(f"FrameDetections: mask crops must share one frame size (and match size=), got {sorted(sizes)}")
+            height, width = sizes.pop()
+        else:
+            full = _as_array(masks, "masks")
+            if full.ndim != 3:
+                raise ValueError(f"FrameDetections: masks must be [N, H, W] or a list of MaskCrop, got shape {tuple(full.shape)}")
+            full = full.astype(bool, copy=False)
+            height, width = int(full.shape[1]), int(full.shape[2])
+            crops = crops_from_masks(full)
+        n = len(crops)
         if boxes.shape != (n, 4):
             raise ValueError(f"FrameDetections: boxes must be [N, 4] = [{n}, 4], got shape {tuple(boxes.shape)}")
         if labels.shape != (n,):
@@ -72,19 +96,44 @@ class FrameDetections:
         self.boxes = boxes
         self.labels = labels.astype(np.int64, copy=False)
         self.scores = scores
-        self.masks = masks.astype(bool, copy=False)
+        self.crops = crops
         self.embeddings = embeddings
+        self._size = (height, width)
+        self._masks = full
+
+    @classmethod
+    def _subset(cls, parent: "FrameDetections", index: np.ndarray) -> "FrameDetections":
+        # A subset of checked detections needs no second check (the tracker selects per class).
+        out = cls.__new__(cls)
+        out.boxes = parent.boxes[index]
+        out.labels = parent.labels[index]
+        out.scores = parent.scores[index]
+        out.crops = [parent.crops[i] for i in index.tolist()]
+        out.embeddings = parent.embeddings[index]
+        out._size = parent._size
+        out._masks = None
+        return out
+
+    @property
+    def masks(self) -> np.ndarray:
+        """``bool [N, H, W]`` frame arrays of the masks (built from the crops on first use)."""
+        if self._masks is None:
+            self._masks = stack_masks(self.crops, *self._size)
+        return self._masks
 
     def __len__(self) -> int:
-        return int(self.masks.shape[0])
+        return len(self.crops)
+
+    def __repr__(self) -> str:
+        return f"FrameDetections(n={len(self)}, size={self._size}, labels={self.labels.tolist()})"
 
     @property
     def height(self) -> int:
-        return int(self.masks.shape[1])
+        return self._size[0]
 
     @property
     def width(self) -> int:
-        return int(self.masks.shape[2])
+        return self._size[1]
 
     @property
     def embedding_dim(self) -> int:
@@ -92,19 +141,19 @@ class FrameDetections:
 
     def mask_areas(self) -> np.ndarray:
         """``int64 [N]`` pixel count of each mask."""
-        # Row by row: np.count_nonzero without an axis is the fast popcount path (3x the axis form).
-        return np.array([np.count_nonzero(m) for m in self.masks], dtype=np.int64).reshape(len(self))
+        return np.array([m.area for m in self.crops], dtype=np.int64).reshape(len(self))
 
     def select(self, index: np.ndarray) -> "FrameDetections":
         """The detections at ``index`` (integer indices or a boolean ``[N]`` mask), in that order."""
         index = np.asarray(index)
-        return FrameDetections(
-            boxes=self.boxes[index],
-            labels=self.labels[index],
-            scores=self.scores[index],
-            masks=self.masks[index],
-            embeddings=self.embeddings[index],
-        )
+        if index.dtype == bool:
+            if index.shape != (len(self),):
+                raise ValueError(f"FrameDetections.select: a boolean index must be [N] = [{len(self)}], got shape {tuple(index.shape)}")
+            index = np.flatnonzero(index)
+        index = index.astype(np.int64, copy=False).reshape(-1)
+        if index.size and (index.min() < -len(self) or index.max() >= len(self)):
+            raise IndexError(f"FrameDetections.select: index out of range for {len(self)} detections: {index.tolist()}")
+        return FrameDetections._subset(self, index)
 
     @classmethod
     def empty(cls, height: int, width: int, dim: int) -> "FrameDetections":

@@ -11,6 +11,8 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from segtrack.tracking.masks import MaskCrop, crop_boxes, intersecting_pairs
+
 Matches = list[tuple[int, int]]
 AssignmentResult = tuple[Matches, list[int], list[int]]
 
@@ -76,6 +78,24 @@ def mask_iou(
         ys, xs = slice(y1[i, j], y2[i, j]), slice(x1[i, j], x2[i, j])
         inter = np.count_nonzero(a[i, ys, xs] & b[j, ys, xs])
         union = area_a[int(i)] + area_b[int(j)] - inter
+        iou[i, j] = inter / union if union > 0 else 0.0
+    return iou
+
+
+def crop_iou(track_masks: Sequence[MaskCrop], detection_masks: Sequence[MaskCrop]) -> np.ndarray:
+    """Mask IoU ``float64 [T, N]`` between :class:`MaskCrop` lists of one frame size: the
+    numbers :func:`mask_iou` gives for the frame arrays, computed on the crops (only pairs whose
+    tight boxes meet, on the intersection). Two empty masks have IoU 0."""
+    iou = np.zeros((len(track_masks), len(detection_masks)))
+    if not len(track_masks) or not len(detection_masks):
+        return iou
+    if track_masks[0].size != detection_masks[0].size:
+        raise ValueError(f"crop_iou: masks of frames {track_masks[0].size} and {detection_masks[0].size}; expected one frame size")
+    pairs, rects = intersecting_pairs(crop_boxes(track_masks), crop_boxes(detection_masks))
+    for (i, j), (x1, y1, x2, y2) in zip(pairs.tolist(), rects.tolist()):
+        a, b = track_masks[i], detection_masks[j]
+        inter = np.count_nonzero(a.region(x1, y1, x2, y2) & b.region(x1, y1, x2, y2))
+        union = a.area + b.area - inter
         iou[i, j] = inter / union if union > 0 else 0.0
     return iou
 

@@ -1,29 +1,52 @@
-"""Tracker output: disjoint masks per frame and conversion to KITTI MOTS objects."""
+"""Tracker output: disjoint masks per frame and conversion to KITTI MOTS objects (from mask crops)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
-from segtrack.data.coco_rle import encode_mask
 from segtrack.data.mots_objects import IGNORE_ID, MotsObject
+from segtrack.tracking.masks import MaskCrop, crop_boxes, encode_crop, first_overlap, intersecting_pairs
 
 
-@dataclass
 class TrackedObject:
     """One confirmed track's object in the current frame.
 
-    ``mask`` is ``bool [H, W]`` (disjoint from the other objects of the frame), ``box`` is
-    ``float32 [4]`` x1y1x2y2 of the matched detection, ``score`` its detection score.
+    ``mask`` is ``bool [H, W]`` (disjoint from the other objects of the frame), built on access
+    from :attr:`crop` (a :class:`MaskCrop`), which writers and renderers use directly; ``box`` is
+    ``float32 [4]`` x1y1x2y2 of the matched detection, ``score`` its detection score. The
+    constructor takes the mask as either a frame array or a ``MaskCrop``.
     """
 
-    track_id: int
-    class_id: int
-    score: float
-    mask: np.ndarray
-    box: np.ndarray
+    __slots__ = ("track_id", "class_id", "score", "crop", "box")
+
+    def __init__(self, track_id: int, class_id: int, score: float, mask: np.ndarray | MaskCrop, box: np.ndarray) -> None:
+        self.track_id = track_id
+        self.class_id = class_id
+        self.score = score
+        self.crop = mask if isinstance(mask, MaskCrop) else MaskCrop.from_full(mask)
+        self.box = box
+
+    @property
+    def mask(self) -> np.ndarray:
+        return self.crop.full()
+
+    @mask.setter
+    def mask(self, value: np.ndarray | MaskCrop) -> None:
+        self.crop = value if isinstance(value, MaskCrop) else MaskCrop.from_full(value)
+
+    def __repr__(self) -> str:
+        return f"TrackedObject(track_id={self.track_id}, class_id={self.class_id}, score={self.score:.3f}, mask={self.crop!r})"
+
+
+def object_crop(obj: object) -> MaskCrop:
+    """The mask of a tracked object as a crop: its ``crop`` when it has one (a
+    :class:`TrackedObject`), else its ``mask`` frame array."""
+    crop = getattr(obj, "crop", None)
+    if isinstance(crop, MaskCrop):
+        return crop
+    return MaskCrop.from_full(np.asarray(getattr(obj, "mask"), dtype=bool))
 
 
 def make_disjoint(masks: np.ndarray, scores: np.ndarray) -> np.ndarray:
@@ -56,37 +79,67 @@ def make_disjoint(masks: np.ndarray, scores: np.ndarray) -> np.ndarray:
     return out
 
 
+def make_disjoint_crops(masks: Sequence[MaskCrop], scores: np.ndarray) -> list[MaskCrop]:
+    """:func:`make_disjoint` on crops: the same pixels, at the cost of the overlaps.
+
+    Returns new masks where a mask lost pixels and the given ones elsewhere (crops are never
+    changed in place). A pixel claimed by several masks goes to the first of them in the
+    stable order of decreasing ``scores``.
+    """
+    scores = np.asarray(scores)
+    n = len(masks)
+    if scores.shape != (n,):
+        raise ValueError(f"make_disjoint_crops: expected {n} scores, got shape {scores.shape}")
+    out = list(masks)
+    if n < 2:
+        return out
+    pairs, rects = intersecting_pairs(*(2 * (crop_boxes(masks),)))
+    if pairs.size == 0:
+        return out
+    rank = np.empty(n, np.int64)
+    rank[np.argsort(-scores, kind="stable")] = np.arange(n)
+    owned: dict[int, np.ndarray] = {}
+    for (i, j), (x1, y1, x2, y2) in zip(pairs.tolist(), rects.tolist()):
+        if rank[j] >= rank[i]:
+            continue  # j comes after i: i keeps the pixels they share
+        lost = masks[i].region(x1, y1, x2, y2) & masks[j].region(x1, y1, x2, y2)
+        if not lost.any():
+            continue
+        if i not in owned:
+            owned[i] = masks[i].crop.copy()
+        c = owned[i]
+        c[y1 - masks[i].y : y2 - masks[i].y, x1 - masks[i].x : x2 - masks[i].x] &= ~lost
+    for i, crop in owned.items():
+        out[i] = masks[i].with_crop(crop)
+    return out
+
+
 def tracked_to_mots(frame: int, objects: Sequence[TrackedObject], height: int, width: int) -> list[MotsObject]:
     """``MotsObject`` lines for one 0-based ``frame`` (id column = track id, class from the track).
 
-    Raises ``ValueError`` on a mask of another size, overlapping masks, a duplicate id or the
-    reserved id 10000 — the evaluators reject all of these.
+    Objects with a ``crop`` (:class:`TrackedObject`) are encoded from it without a frame array;
+    others from their ``mask``. Raises ``ValueError`` on a mask of another size, overlapping
+    masks, a duplicate id or the reserved id 10000 — the evaluators reject all of these.
     """
     if frame < 0:
         raise ValueError(f"tracked_to_mots: frame must be >= 0 (0-based), got {frame}")
     seen: set[int] = set()
-    masks: list[np.ndarray] = []
+    masks: list[MaskCrop] = []
     for obj in objects:
-        mask = np.asarray(obj.mask, dtype=bool)
-        if mask.shape != (height, width):
-            raise ValueError(f"tracked_to_mots: frame {frame}, track {obj.track_id}: mask shape {mask.shape}, expected {(height, width)}")
+        mask = object_crop(obj)
+        if mask.size != (height, width):
+            raise ValueError(f"tracked_to_mots: frame {frame}, track {obj.track_id}: mask shape {mask.size}, expected {(height, width)}")
         if obj.track_id in seen:
             raise ValueError(f"tracked_to_mots: frame {frame}: track id {obj.track_id} appears twice")
         if obj.track_id <= 0 or obj.track_id == IGNORE_ID:
             raise ValueError(f"tracked_to_mots: frame {frame}: track id {obj.track_id} is not a valid result id (positive, not {IGNORE_ID})")
         seen.add(obj.track_id)
         masks.append(mask)
-    if len(masks) > 1:
-        count = np.sum(masks, axis=0, dtype=np.uint16)
-        if count.max() > 1:
-            # Name the first object whose mask meets an earlier one.
-            union = np.zeros((height, width), dtype=bool)
-            for obj, mask in zip(objects, masks):
-                if (union & mask).any():
-                    raise ValueError(
-                        f"tracked_to_mots: frame {frame}: mask of track {obj.track_id} overlaps an earlier mask; masks must be disjoint"
-                    )
-                union |= mask
+    clash = first_overlap(masks)
+    if clash is not None:
+        raise ValueError(
+            f"tracked_to_mots: frame {frame}: mask of track {objects[clash].track_id} overlaps an earlier mask; masks must be disjoint"
+        )
     return [
-        MotsObject(frame, int(obj.track_id), int(obj.class_id), height, width, encode_mask(mask)) for obj, mask in zip(objects, masks)
+        MotsObject(frame, int(obj.track_id), int(obj.class_id), height, width, encode_crop(mask)) for obj, mask in zip(objects, masks)
     ]

@@ -12,6 +12,7 @@ import enum
 import numpy as np
 
 from segtrack.tracking.kalman_filter import KalmanFilter, xyxy_to_xyah
+from segtrack.tracking.masks import MaskCrop
 
 
 class TrackState(enum.Enum):
@@ -23,7 +24,8 @@ class TrackState(enum.Enum):
 class Track:
     """State of one tracked object.
 
-    ``embedding`` is ``float32 [D]``, ``mask`` the last matched mask ``bool [H, W]``, ``box`` the
+    ``embedding`` is ``float32 [D]``, ``mask`` the last matched mask (a :class:`MaskCrop`, shared
+    with the detection it came from: crops are never changed in place), ``box`` the
     last matched box ``float32 [4]`` (x1y1x2y2); ``mean [8]`` / ``covariance [8, 8]`` are the Kalman
     state in (cx, cy, a, h, velocities) when a filter is used, else ``None``.
     """
@@ -33,7 +35,7 @@ class Track:
         track_id: int,
         class_id: int,
         embedding: np.ndarray,
-        mask: np.ndarray,
+        mask: MaskCrop,
         box: np.ndarray,
         score: float,
         n_init: int,
@@ -43,9 +45,7 @@ class Track:
         self.track_id = track_id
         self.class_id = class_id
         self.embedding = np.asarray(embedding, dtype=np.float32).copy()
-        # Own copies: a view would keep the whole frame's mask array alive as long as the track.
-        self.mask = np.array(mask, dtype=bool, copy=True)
-        self.mask_box: np.ndarray | None = None  # tight box of ``mask``, filled in when needed
+        self.mask = mask
         self.box = np.asarray(box, dtype=np.float32)
         self.score = float(score)
         self.n_init = n_init
@@ -81,7 +81,7 @@ class Track:
     def update(
         self,
         embedding: np.ndarray,
-        mask: np.ndarray,
+        mask: MaskCrop,
         box: np.ndarray,
         score: float,
         embedding_update: str,
@@ -94,8 +94,7 @@ class Track:
             self.embedding = (ema_momentum * self.embedding + (1.0 - ema_momentum) * embedding).astype(np.float32)
         else:
             self.embedding = embedding.copy()
-        self.mask = np.array(mask, dtype=bool, copy=True)
-        self.mask_box = None
+        self.mask = mask
         self.box = np.asarray(box, dtype=np.float32)
         self.score = float(score)
         if kalman is not None and self.mean is not None and self.covariance is not None:

@@ -19,13 +19,12 @@ from segtrack.tracking.kalman_filter import KalmanFilter, xyxy_to_xyah
 from segtrack.tracking.matching import (
     AssignmentResult,
     combined_cost,
+    crop_iou,
     embedding_distance,
-    mask_boxes,
-    mask_iou,
     matching_cascade,
     min_cost_matching,
 )
-from segtrack.tracking.output import TrackedObject, make_disjoint
+from segtrack.tracking.output import TrackedObject, make_disjoint_crops
 from segtrack.tracking.track import Track
 
 # combined_cost() normalises every admissible cost into [0, 1]; gated pairs are inf.
@@ -115,14 +114,6 @@ class Tracker:
         keep = (detections.labels == class_id) & (scores >= min_score) & (scores < below_score) & (areas >= options.min_mask_area)
         return detections.select(np.flatnonzero(keep))
 
-    @staticmethod
-    def _last_masks(tracks: Sequence[Track]) -> tuple[np.ndarray, np.ndarray]:
-        """The tracks' last masks ``[T, H, W]`` and their tight boxes (computed once per matched mask)."""
-        for t in tracks:
-            if t.mask_box is None:
-                t.mask_box = mask_boxes(t.mask[None])[0]
-        return np.stack([t.mask for t in tracks]), np.stack([t.mask_box for t in tracks])
-
     def _continue_with_low_scores(
         self,
         detections: FrameDetections,
@@ -145,8 +136,7 @@ class Tracker:
 
         def cost_fn(track_indices: Sequence[int], det_indices: Sequence[int]) -> np.ndarray:
             cost = self._cost(track_indices, low, det_indices, options)
-            masks, boxes = self._last_masks([self.tracks[i] for i in track_indices])
-            iou = mask_iou(masks, low.masks[np.asarray(det_indices, dtype=np.int64)], boxes)
+            iou = crop_iou([self.tracks[i].mask for i in track_indices], [low.crops[i] for i in det_indices])
             cost[iou < min_iou] = np.inf
             return cost
 
@@ -177,8 +167,7 @@ class Tracker:
             motion = np.stack([self.kalman.gating_distance(t.mean, t.covariance, measurements) for t in tracks])
         iou = None
         if self.config.mask_iou_weight > 0.0:
-            masks, boxes = self._last_masks(tracks)
-            iou = mask_iou(masks, dets.masks[det_idx], boxes)
+            iou = crop_iou([t.mask for t in tracks], [dets.crops[i] for i in det_indices])
         return combined_cost(
             appearance,
             options.max_embedding_distance,
@@ -192,7 +181,7 @@ class Tracker:
     def _update_track(self, track: Track, dets: FrameDetections, index: int) -> None:
         track.update(
             dets.embeddings[index],
-            dets.masks[index],
+            dets.crops[index],
             dets.boxes[index],
             float(dets.scores[index]),
             self.config.embedding_update,
@@ -205,7 +194,7 @@ class Tracker:
             track_id=self._new_id(),
             class_id=class_id,
             embedding=dets.embeddings[index],
-            mask=dets.masks[index],
+            mask=dets.crops[index],
             box=dets.boxes[index],
             score=float(dets.scores[index]),
             n_init=self.config.n_init,
@@ -232,10 +221,10 @@ class Tracker:
             priority = np.array([t.box[3] for t in live], dtype=np.float64)
         else:
             priority = np.array([t.score for t in live])
-        masks = make_disjoint(np.stack([t.mask for t in live]), priority)
+        masks = make_disjoint_crops([t.mask for t in live], priority)
         out: list[TrackedObject] = []
         for track, mask in zip(live, masks):
-            area = int(np.count_nonzero(mask))
+            area = mask.area
             if area == 0 or area < self.config.classes[track.class_id].min_mask_area:
                 continue
             out.append(TrackedObject(track.track_id, track.class_id, track.score, mask, track.box.copy()))
