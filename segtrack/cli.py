@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "track": ("track", "run a trained model on a video, image folder or dataset (same as infer.py)"),
     "tune": ("tune", "pick per-class tracker thresholds for a checkpoint on labelled sequences"),
     "export": ("export", "export a checkpoint as a TorchScript file for deployment"),
+    "geometry": ("geometry", "distance, 3D tracks and warnings scored on KITTI 3D labels (geometry eval)"),
 }
 
 
