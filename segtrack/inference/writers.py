@@ -3,7 +3,9 @@
 All writers take the tracker's per-frame output, a sequence of objects with the
 :class:`segtrack.tracking.TrackedObject` fields ``track_id: int``, ``class_id: int``,
 ``score: float``, ``mask: bool [H, W]`` (disjoint within a frame) and ``box: float32 [4]``
-(``x1, y1, x2, y2``), at the *source* resolution.
+(``x1, y1, x2, y2``), at the *source* resolution. A ``TrackedObject`` also carries its mask as
+a box crop (``crop``, a :class:`segtrack.tracking.MaskCrop`); the writers use the crop, so their
+cost follows the objects' size and no frame-sized mask is built (RLE straight from the crop).
 
 - :class:`MotsTxtWriter`: ``<seq>.txt`` lines ``frame track_id class_id H W rle`` (0-based
   frames, KITTI MOTS), appended frame by frame (``segtrack.tracking.tracked_to_mots``);
@@ -39,7 +41,7 @@ import numpy as np
 
 from segtrack.data.mots_txt import format_mots_line
 from segtrack.pipeline.overlay import OverlayRenderer, TrackedLike, track_color
-from segtrack.tracking.output import tracked_to_mots
+from segtrack.tracking.output import object_crop, tracked_to_mots
 
 #: Largest track id the PNG instance format can hold (``class_id * 1000 + track_id``).
 PNG_MAX_TRACK_ID = 999
@@ -88,7 +90,12 @@ def instance_map(objects: Sequence[TrackedLike], height: int, width: int) -> np.
                 f"track id {obj.track_id} does not fit the PNG instance format (class_id * 1000 + id needs "
                 f"1 <= id <= {PNG_MAX_TRACK_ID}); write the txt only (no --png) for sequences with more tracks"
             )
-        out[np.asarray(obj.mask, dtype=bool)] = obj.class_id * 1000 + obj.track_id
+        mask = object_crop(obj)
+        if mask.size != (height, width):
+            raise ValueError(f"track {obj.track_id}: mask of a {mask.height} x {mask.width} frame, expected {height} x {width}")
+        h, w = mask.crop.shape
+        # Only the crop is touched: the map's cost follows the objects' size.
+        out[mask.y : mask.y + h, mask.x : mask.x + w][mask.crop] = obj.class_id * 1000 + obj.track_id
     return out
 
 

@@ -13,9 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any, Union
 
 import numpy as np
-from pycocotools import mask as mask_utils
-
-from segtrack.tracking import FrameDetections, TrackerConfig
+from segtrack.tracking import FrameDetections, TrackerConfig, decode_rle, encode_crop
 
 
 def score_floor(config: TrackerConfig) -> float:
@@ -46,20 +44,16 @@ class CompactDetections:
 
     @classmethod
     def from_frame(cls, dets: FrameDetections, min_score: float = 0.0) -> "CompactDetections":
-        keep = np.asarray(dets.scores) >= min_score
-        masks = np.asarray(dets.masks)[keep]
-        height, width = masks.shape[-2:]
-        rles = mask_utils.encode(np.asfortranarray(masks.transpose(1, 2, 0).astype(np.uint8))) if len(masks) else []
+        keep = np.flatnonzero(np.asarray(dets.scores) >= min_score)
+        # Encoded from the box crops: pycocotools' strings, without frame-sized arrays.
+        rles = [{"size": [dets.height, dets.width], "counts": encode_crop(dets.crops[i]).encode("ascii")} for i in keep.tolist()]
         return cls(np.asarray(dets.boxes)[keep], np.asarray(dets.labels)[keep], np.asarray(dets.scores)[keep],
-                   np.asarray(dets.embeddings)[keep], list(rles), int(height), int(width))
+                   np.asarray(dets.embeddings)[keep], rles, int(dets.height), int(dets.width))
 
     def expand(self) -> FrameDetections:
-        """The ``FrameDetections`` (boolean ``[N, H, W]`` masks) back."""
-        if self.rles:
-            masks = mask_utils.decode(self.rles).transpose(2, 0, 1).astype(bool)
-        else:
-            masks = np.zeros((0, self.height, self.width), dtype=bool)
-        return FrameDetections(self.boxes, self.labels, self.scores, masks, self.embeddings)
+        """The ``FrameDetections`` back (masks decoded straight into their box crops)."""
+        crops = [decode_rle(rle) for rle in self.rles]
+        return FrameDetections(self.boxes, self.labels, self.scores, crops, self.embeddings, size=(self.height, self.width))
 
 
 FrameEntry = Union[CompactDetections, FrameDetections]

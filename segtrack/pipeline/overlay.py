@@ -15,9 +15,13 @@ import cv2
 import numpy as np
 
 from segtrack.data.mots_objects import CLASS_NAMES
+from segtrack.tracking.output import object_crop
 
 
 class TrackedLike(Protocol):
+    """What writers and renderers read of a tracked object (:class:`segtrack.tracking.TrackedObject`
+    also has ``crop``, its mask as a box crop, which they use when present)."""
+
     track_id: int
     class_id: int
     score: float
@@ -56,13 +60,19 @@ class OverlayRenderer:
         scale = max(0.35, min(h, w) / 900.0)
         thickness = max(1, int(round(scale * 2)))
         for obj in objects:
-            mask = np.asarray(obj.mask, dtype=bool)
-            if mask.shape != (h, w):
-                raise ValueError(f"track {obj.track_id}: mask shape {mask.shape} differs from the image's {(h, w)}")
+            mask = object_crop(obj)
+            if mask.size != (h, w):
+                raise ValueError(f"track {obj.track_id}: mask shape {mask.size} differs from the image's {(h, w)}")
             colour = np.array(track_color(obj.track_id), np.float32)
-            if mask.any():
-                out[mask] = (out[mask].astype(np.float32) * (1.0 - self.alpha) + colour * self.alpha).astype(np.uint8)
-                contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            if mask.area:
+                ch, cw = mask.crop.shape
+                patch = out[mask.y : mask.y + ch, mask.x : mask.x + cw]
+                patch[mask.crop] = (patch[mask.crop].astype(np.float32) * (1.0 - self.alpha) + colour * self.alpha).astype(np.uint8)
+                # findContours pads its input with zeros, so on the crop (all foreground inside,
+                # zeros around it in the frame) it traces the frame's contours, shifted by the offset.
+                contours, _ = cv2.findContours(
+                    mask.crop.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=(mask.x, mask.y)
+                )
                 cv2.drawContours(out, contours, -1, tuple(int(c) for c in colour), thickness)
         if self.trajectories:
             self._draw_trails(out, objects, thickness)

@@ -39,7 +39,7 @@ def run_tracker(
             dets = dets.expand()
         out = tracker.update(dets)
         tracked[frame] = out
-        height, width = dets.masks.shape[-2:]
+        height, width = dets.height, dets.width
         objects.extend(tracked_to_mots(frame, out, int(height), int(width)))
     return objects, tracked
 

@@ -20,9 +20,22 @@ import numpy as np
 NDIM = 4
 
 
+def _diagonal(std: list[float]) -> np.ndarray:
+    """``diag(std ** 2)`` as float64 (the squares are the same IEEE products in NumPy and Python)."""
+    out = np.zeros((len(std), len(std)))
+    out.flat[:: len(std) + 1] = np.square(std)
+    return out
+
+
 def xyxy_to_xyah(boxes: np.ndarray) -> np.ndarray:
     """``[..., 4]`` boxes ``x1, y1, x2, y2`` to ``cx, cy, w / h, h`` (float64)."""
     boxes = np.asarray(boxes, dtype=np.float64)
+    if boxes.shape == (4,):
+        # One box (a track's update): Python floats are IEEE doubles, so the same numbers as the
+        # array path below, without its dozen small array operations.
+        x1, y1, x2, y2 = boxes.tolist()
+        w, h = max(x2 - x1, 1.0), max(y2 - y1, 1.0)
+        return np.array([x1 + 0.5 * w, y1 + 0.5 * h, w / h, h])
     w = boxes[..., 2] - boxes[..., 0]
     h = boxes[..., 3] - boxes[..., 1]
     # A degenerate box (h = 0, e.g. a one-row mask) would divide by zero; 1 px is its true extent.
@@ -83,41 +96,39 @@ class KalmanFilter:
 
     def process_noise(self, mean: np.ndarray) -> np.ndarray:
         """``Q [8, 8]`` for one step from the state ``mean``."""
-        a, h = mean[2], mean[3]
-        std = np.array(
-            [
-                self.std_weight_position * h,
-                self.std_weight_position * h,
-                0.5 * self.std_weight_aspect * a,
-                self.std_weight_position * h,
-                self.std_weight_velocity * h,
-                self.std_weight_velocity * h,
-                1e-5,
-                self.std_weight_velocity * h,
-            ]
-        )
-        return np.diag(std**2)
+        a, h = float(mean[2]), float(mean[3])
+        pos, vel = self.std_weight_position * h, self.std_weight_velocity * h
+        return _diagonal([pos, pos, 0.5 * self.std_weight_aspect * a, pos, vel, vel, 1e-5, vel])
 
     def measurement_noise(self, mean: np.ndarray, score: float | None = None) -> np.ndarray:
         """``R [4, 4]``; with NSA and a ``score`` it is scaled by ``1 - score``."""
-        a, h = mean[2], mean[3]
-        std = np.array([self.std_weight_position * h, self.std_weight_position * h, self.std_weight_aspect * a, self.std_weight_position * h])
-        r = np.diag(std**2)
+        a, h = float(mean[2]), float(mean[3])
+        pos = self.std_weight_position * h
+        r = _diagonal([pos, pos, self.std_weight_aspect * a, pos])
         if self.nsa and score is not None:
             r = (1.0 - float(score)) * r
         return r
 
+    # F and H hold only ones and zeros, so F x, F P F^T, H x, H P H^T and P H^T are written as
+    # the slices and sums they amount to: every entry is a sum of at most two nonzero terms,
+    # so the numbers are exactly the matrix products' while the small-matrix call overhead,
+    # most of the filter's time, goes away.
+
     def predict(self, mean: np.ndarray, covariance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One step ahead: ``F x``, ``F P F^T + Q`` (Q from the state before the step)."""
         q = self.process_noise(mean)
-        new_mean = self.motion @ mean
-        new_cov = self.motion @ covariance @ self.motion.T + q
-        return new_mean, new_cov
+        new_mean = np.array(mean, dtype=np.float64)
+        new_mean[:NDIM] += mean[NDIM:]
+        fp = np.array(covariance, dtype=np.float64)
+        fp[:NDIM] += covariance[NDIM:]
+        fpf = fp.copy()
+        fpf[:, :NDIM] += fp[:, NDIM:]
+        return new_mean, fpf + q
 
     def project(self, mean: np.ndarray, covariance: np.ndarray, score: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Distribution of the measurement: ``H x``, ``S = H P H^T + R``."""
         r = self.measurement_noise(mean, score)
-        return self.observation @ mean, self.observation @ covariance @ self.observation.T + r
+        return np.array(mean[:NDIM], dtype=np.float64), covariance[:NDIM, :NDIM] + r
 
     def update(
         self, mean: np.ndarray, covariance: np.ndarray, measurement: np.ndarray, score: float | None = None
@@ -127,7 +138,7 @@ class KalmanFilter:
         projected_mean, s = self.project(mean, covariance, score)
         # K = P H^T S^-1 as a solve with the symmetric S (never an explicit inverse). NumPy's
         # solve: scipy.linalg's triangular solvers cost milliseconds per 4x4 call here.
-        pht = covariance @ self.observation.T
+        pht = covariance[:, :NDIM]
         gain = np.linalg.solve(s, pht.T).T
         innovation = z - projected_mean
         new_mean = mean + gain @ innovation
@@ -143,3 +154,19 @@ class KalmanFilter:
         projected_mean, s = self.project(mean, covariance, score)
         d = z - projected_mean
         return np.einsum("ij,ji->i", d, np.linalg.solve(s, d.T))
+
+    def gating_distances(self, means: np.ndarray, covariances: np.ndarray, measurements: np.ndarray) -> np.ndarray:
+        """:meth:`gating_distance` (without a score) of ``T`` states at once: ``means [T, 8]``,
+        ``covariances [T, 8, 8]``, ``measurements [M, 4]`` -> ``[T, M]``. One batched solve
+        instead of ``T``; LAPACK solves each matrix of the batch as it would alone, so the
+        numbers are the per-state ones."""
+        means = np.asarray(means, dtype=np.float64).reshape(-1, 2 * NDIM)
+        covariances = np.asarray(covariances, dtype=np.float64).reshape(-1, 2 * NDIM, 2 * NDIM)
+        z = np.asarray(measurements, dtype=np.float64).reshape(-1, NDIM)
+        pos = self.std_weight_position * means[:, 3]
+        std = np.stack([pos, pos, self.std_weight_aspect * means[:, 2], pos], axis=1)
+        s = covariances[:, :NDIM, :NDIM].copy()
+        diagonal = np.arange(NDIM)
+        s[:, diagonal, diagonal] += np.square(std)
+        d = z[None, :, :] - means[:, None, :NDIM]
+        return np.einsum("tmj,tjm->tm", d, np.linalg.solve(s, d.transpose(0, 2, 1)))

@@ -164,7 +164,7 @@ class Tracker:
         motion = None
         if self.kalman is not None:
             measurements = xyxy_to_xyah(dets.boxes[det_idx])
-            motion = np.stack([self.kalman.gating_distance(t.mean, t.covariance, measurements) for t in tracks])
+            motion = self.kalman.gating_distances(np.stack([t.mean for t in tracks]), np.stack([t.covariance for t in tracks]), measurements)
         iou = None
         if self.config.mask_iou_weight > 0.0:
             iou = crop_iou([t.mask for t in tracks], [dets.crops[i] for i in det_indices])
