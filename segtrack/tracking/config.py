@@ -243,6 +243,28 @@ class TrackerConfig:
     def to_yaml(self) -> str:
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
 
+    def with_overrides(self, changes: Mapping[str, Any], where: str | None = None) -> "TrackerConfig":
+        """A new config: this one with ``changes`` (the YAML layout) applied on top.
+
+        Nested mappings merge key by key, so ``{"classes": {"pedestrian": {"keep_alive": 9}}}``
+        changes one option of one class and keeps the rest; the result is checked as
+        :meth:`from_dict` checks a file, errors naming ``where``.
+        """
+        if not isinstance(changes, Mapping):
+            raise TrackerConfigError(where, "<root>", f"expected a mapping of options, got {type(changes).__name__}")
+        return TrackerConfig.from_dict(_deep_merge(self.to_dict(), changes), where=where)
+
+
+def _deep_merge(base: Mapping[str, Any], changes: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` updated by ``changes``, merging nested mappings key by key (per-class options)."""
+    out = dict(base)
+    for key, value in changes.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
 
 def _classes_from_dict(value: Any, where: str | None) -> dict[int, ClassTrackerConfig]:
     if not isinstance(value, Mapping) or not value:
