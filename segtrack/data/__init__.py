@@ -14,7 +14,16 @@ from typing import Any
 from segtrack.data.dataset_index import IMAGE_LAYOUT, MotsDatasetIndex, SequenceInfo
 from segtrack.data.errors import DatasetLayoutError, MotsFormatError
 from segtrack.data.coco_rle import encode_mask
-from segtrack.data.mots_objects import CAR, CLASS_IDS, CLASS_NAMES, IGNORE, IGNORE_ID, PEDESTRIAN, MotsObject, MotsSequence
+from segtrack.data.mots_objects import (
+    CAR,
+    CLASS_IDS,
+    CLASS_NAMES,
+    IGNORE,
+    IGNORE_ID,
+    PEDESTRIAN,
+    MotsObject,
+    MotsSequence,
+)
 from segtrack.data.mots_txt import read_mots_txt, write_mots_txt
 from segtrack.data.png_format import (
     instance_map_from_objects,

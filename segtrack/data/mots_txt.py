@@ -67,9 +67,10 @@ def read_mots_txt(
     ``frame_base`` is 0 for KITTI MOTS, 1 for MOTSChallenge. With ``validate`` the file is checked
     by :func:`segtrack.data.validation.validate_sequence` (RLE sizes, duplicate ids, overlaps,
     constant image size, and with ``frame_range = (first, last)``, 0-based inclusive as in a
-    seqmap, frames inside that range, after :func:`~segtrack.data.validation.check_frame_base`) and the first problem
-    raises :class:`MotsFormatError` naming ``path:line``. Bytes that are not UTF-8 raise it with
-    the line and the byte offset. Blank lines are skipped; object order within a frame is kept.
+    seqmap, frames inside that range, after :func:`segtrack.data.validation.check_frame_base`)
+    and the first problem raises :class:`MotsFormatError` naming ``path:line``. Bytes that are
+    not UTF-8 raise it with the line and the byte offset. Blank lines are skipped; object order
+    within a frame is kept.
     """
     path = Path(path)
     if not path.is_file():
