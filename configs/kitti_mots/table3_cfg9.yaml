@@ -7,9 +7,10 @@
 # KITTI MOTS paths are placeholders: point data.init_args.root at a folder with image_02/,
 # instances_txt/ and seqmaps/{train,val}.seqmap (the official split). The network and data follow
 # Track R-CNN (Voigtlaender et al., CVPR 2019): one window of 8 consecutive frames per step (every
-# frame a start, flip shared across the window), frozen batch norm, C4 layout (RPN on conv4, RoIs
-# through conv5), 64 sampled RoIs per image, RPN NMS 0.7, final NMS 0.5, at most 100 detections
-# per image, tracker tuned per class on val.
+# frame a start, flip shared across the window), frozen batch norm, 64 sampled RoIs per image, RPN
+# NMS 0.7, final NMS 0.5, at most 100 detections per image, tracker tuned per class on val; the
+# paper's family replaces Track R-CNN's C4 heads (conv5 on every RoI) by FPN heads (a 2-fc box
+# head on 7x7 RoIs), the one change that makes it several times faster (docs/speed.md).
 # The start is an ImageNet ResNet-50: a torchvision state dict in a local file, e.g. saved once
 # on a machine that is online with
 #   torch.save(torchvision.models.resnet50(weights="IMAGENET1K_V2").state_dict(), "resnet50.pth")
@@ -17,10 +18,9 @@
 # is downloaded). Without one (null) the ResNet starts random, which frozen batch norm does not
 # normalise: for smoke runs only.
 # Track R-CNN's Adam lr 5e-7 fits only a start where the RPN and heads are pretrained too: a COCO
-# Mask R-CNN (torchvision maskrcnn_resnet50_fpn state dict) loads whole into the FPN layout:
-#   --model.init_args.network.layout fpn --model.init_args.pretrained_backbone /your/maskrcnn_coco.pth \
+# Mask R-CNN (torchvision maskrcnn_resnet50_fpn state dict) loads whole into this FPN layout:
+#   --model.init_args.pretrained_backbone /your/maskrcnn_coco.pth \
 #   --model.init_args.lr 5.0e-7 --model.init_args.warmup_steps 0 --model.init_args.lr_schedule constant
-# (into this C4 layout such a file fills the ResNet only, as an ImageNet one does).
 seed_everything: 0
 run_name: table3_cfg9
 trainer:
@@ -43,9 +43,11 @@ model:
       pono_stages: [1, 2, 3, 4]
       temporal: bilstm
       temporal_layers: 1
+      temporal_hidden: 32   # ConvLSTM channels on every FPN level (256 channels): 1/8, as 128 of C4's 1024
       temporal_weight: 0.8
+      stream_overlap: 0     # windows share no frame: each frame through the network once (docs/speed.md)
       association_source: mask
-      layout: c4
+      layout: fpn
       norm: frozen_bn
       box_batch_size_per_image: 64
       rpn_nms_thresh: 0.7

@@ -45,6 +45,10 @@ class ModelConfig:
     temporal_layers: int = 2  # conv3d: number of separable 3D convs; lstm: stacked cells (1 or 2)
     temporal_hidden: int = 128  # ConvLSTM hidden channels (kept below C4's 1024 to stay cheap)
     temporal_weight: float = 1.0  # lstm/bilstm: features = x + w * temporal(x) (Table 3: 0.05 / 0.8)
+    # Frames two consecutive streaming windows share (inference, validation, export). None = the
+    # temporal module's rule (pipeline.default_keep: bilstm T/2, conv3d 2*layers, else 0); a frame
+    # in an overlap passes the network twice, so 0 halves a bilstm's cost per frame.
+    stream_overlap: Optional[int] = None
 
     # --- association vectors
     association_source: str = "roi"  # roi: from box-head RoI features; mask: mask-weighted mask features
@@ -145,6 +149,8 @@ class ModelConfig:
             raise ValueError("ModelConfig.min_size and max_size must both be set or both be None")
         if self.mask_resolution not in (28, 56):
             raise ValueError(f"ModelConfig.mask_resolution = {self.mask_resolution}; expected 28 or 56")
+        if self.stream_overlap is not None and (isinstance(self.stream_overlap, bool) or int(self.stream_overlap) < 0):
+            raise ValueError(f"ModelConfig.stream_overlap = {self.stream_overlap!r}; expected None or frames >= 0")
         if self.mask_rois_per_image < 0:
             raise ValueError(f"ModelConfig.mask_rois_per_image = {self.mask_rois_per_image}; expected >= 0 (0 = all)")
         if not 0.0 < self.ignore_overlap <= 1.0:
@@ -184,29 +190,29 @@ _PONO_ALL = [1, 2, 3, 4]
 
 def _table3() -> dict[str, ModelConfig]:
     base = ModelConfig()
+    # The paper's family (cfg2..cfg9) uses FPN heads: a 2-fc box head on 7x7 RoIs instead of
+    # conv5 on every 14x14 RoI, which is what made Track R-CNN slow (ResNet-50's conv5 on 1,000
+    # proposals costs ~20x its whole backbone at 375x1242).
+    fpn = base.replace(backbone_depth=50, layout="fpn")
+    # A ConvLSTM on every FPN level (P2 is a stride-4 map) with 128 hidden channels would cost twice
+    # the backbone; 32 keeps Track R-CNN's hidden/feature ratio of 1/8 (128 of C4's 1024 -> 32 of 256).
+    lstm = {"temporal_hidden": 32}
+    # Bi-ConvLSTM windows stream without overlap: each frame passes the network once (the
+    # forward state carries the past; measured on the demo: no sMOTSA lost, docs/speed.md).
+    bilstm = {**lstm, "temporal": "bilstm", "temporal_layers": 1, "stream_overlap": 0}
     return {
-        # Track R-CNN: ResNet-101, 2x depthwise-separable 3D conv, association from RoI features
+        # Track R-CNN as its paper built it: ResNet-101, C4 (conv5 on every RoI), 2x depthwise-
+        # separable 3D conv, association from RoI features
         "cfg1": base.replace(backbone_depth=101, temporal="conv3d", temporal_layers=2),
-        "cfg2": base.replace(backbone_depth=50, temporal="conv3d", temporal_layers=2),
-        "cfg3": base.replace(backbone_depth=50, pono_stages=_PONO_ALL, temporal="conv3d", temporal_layers=2),
-        "cfg4": base.replace(backbone_depth=50, temporal="lstm", temporal_layers=1),
-        "cfg5": base.replace(backbone_depth=50, temporal="lstm", temporal_layers=2),
-        "cfg6": base.replace(backbone_depth=50, temporal="bilstm", temporal_layers=1, temporal_weight=0.05),
-        "cfg7": base.replace(
-            backbone_depth=50, pono_stages=_PONO_ALL, temporal="bilstm", temporal_layers=1, temporal_weight=0.05
-        ),
-        "cfg8": base.replace(
-            backbone_depth=50, pono_stages=_PONO_ALL, temporal="bilstm", temporal_layers=1, temporal_weight=0.8
-        ),
+        "cfg2": fpn.replace(temporal="conv3d", temporal_layers=2),
+        "cfg3": fpn.replace(pono_stages=_PONO_ALL, temporal="conv3d", temporal_layers=2),
+        "cfg4": fpn.replace(temporal="lstm", temporal_layers=1, **lstm),
+        "cfg5": fpn.replace(temporal="lstm", temporal_layers=2, **lstm),
+        "cfg6": fpn.replace(temporal_weight=0.05, **bilstm),
+        "cfg7": fpn.replace(pono_stages=_PONO_ALL, temporal_weight=0.05, **bilstm),
+        "cfg8": fpn.replace(pono_stages=_PONO_ALL, temporal_weight=0.8, **bilstm),
         # the paper's model: ResNet-50+PONO, Bi-ConvLSTM w=0.8, association vectors from the mask
-        "cfg9": base.replace(
-            backbone_depth=50,
-            pono_stages=_PONO_ALL,
-            temporal="bilstm",
-            temporal_layers=1,
-            temporal_weight=0.8,
-            association_source="mask",
-        ),
+        "cfg9": fpn.replace(pono_stages=_PONO_ALL, temporal_weight=0.8, association_source="mask", **bilstm),
     }
 
 

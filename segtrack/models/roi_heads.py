@@ -192,6 +192,11 @@ class ClassAgnosticBoxPredictor(nn.Module):
         return self.cls_score(x), self.bbox_pred(x).repeat(1, self.num_classes)
 
 
+# In eval, the box head runs frame by frame once a window holds more RoIs than this: C4's conv5 on
+# a window of 8 x 1,000 proposals (14x14x1024 each) would hold ~20 GB of activations at once.
+EVAL_BOX_CHUNK = 1024
+
+
 class TrackRoIHeads(RoIHeads):
     """Box/class, mask and association heads.
 
@@ -252,6 +257,7 @@ class TrackRoIHeads(RoIHeads):
         self.mask_rois_per_image = mask_rois_per_image
         self.mask_detail = mask_detail
         self.mask_refine = mask_refine
+        self.eval_box_chunk: int = EVAL_BOX_CHUNK
 
     def sample_rois(
         self, proposals: List[Tensor], targets: List[Dict[str, Tensor]]
@@ -284,6 +290,28 @@ class TrackRoIHeads(RoIHeads):
             matched_gt_boxes.append(boxes_i[matched_idxs[i]])
         regression_targets = self.box_coder.encode(matched_gt_boxes, proposals)
         return proposals, matched_idxs, labels, regression_targets
+
+    def _box_features(
+        self, features: Dict[str, Tensor], boxes: List[Tensor], image_shapes: List[Tuple[int, int]]
+    ) -> Tuple[Tensor, Tensor]:
+        """Box head on per-frame boxes -> (representation [R, D], map: conv5 [R, C5, 7, 7] in C4,
+        empty in FPN). In eval, frame by frame when the window holds more than ``eval_box_chunk``
+        (``EVAL_BOX_CHUNK``) RoIs (the same numbers per RoI, a frame's activations at a time)."""
+        total = 0
+        for b in boxes:
+            total += b.shape[0]
+        if self.training or total <= self.eval_box_chunk or len(boxes) == 1:
+            return self.box_head(self.box_roi_pool(features, boxes, image_shapes))
+        reprs: List[Tensor] = []
+        maps: List[Tensor] = []
+        for i in range(len(boxes)):
+            only: List[Tensor] = []
+            for j in range(len(boxes)):
+                only.append(boxes[j] if j == i else boxes[j][:0])
+            r, m = self.box_head(self.box_roi_pool(features, only, image_shapes))
+            reprs.append(r)
+            maps.append(m)
+        return torch.cat(reprs, dim=0), torch.cat(maps, dim=0)
 
     def _mask_features(
         self,
@@ -392,13 +420,13 @@ class TrackRoIHeads(RoIHeads):
             }
             return result, losses
 
-        box_repr, _ = self.box_head(self.box_roi_pool(features, proposals, image_shapes))
+        box_repr, _ = self._box_features(features, proposals, image_shapes)
         class_logits, box_regression = self.box_predictor(box_repr)
         boxes, scores, labels = self.postprocess_detections(class_logits, box_regression, proposals, image_shapes)
         # mask and association branches on the final boxes (as Mask R-CNN / Track R-CNN at test time);
         # the second box-head pass only where its output is read (C4's conv5 map, RoI vectors)
         if self.mask_roi_pool is None or not self.mask_source:
-            det_repr, det_map = self.box_head(self.box_roi_pool(features, boxes, image_shapes))
+            det_repr, det_map = self._box_features(features, boxes, image_shapes)
         else:
             det_repr, det_map = box_repr.new_zeros((0,)), box_repr.new_zeros((0,))
         mask_features = self._mask_features(features, boxes, image_shapes, det_map, images)

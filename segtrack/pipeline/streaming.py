@@ -24,7 +24,9 @@ the window the checkpoint was trained with (recorded by training), else 8 (Track
 (:func:`default_keep`): ``bilstm`` ``keep = T // 2``, offset 0 (each frame sees at least ``T / 2``
 future frames); ``conv3d`` with ``L`` layers ``keep = max(1, T - 2L)`` centred (every emitted frame
 sees its full ``±L`` receptive field); ``lstm`` and ``none`` ``keep = T`` (no overlap: the state
-carries the past). An explicit ``keep`` starts the band at offset 0.
+carries the past). A config's ``stream_overlap`` replaces that rule (the Table-3 Bi-ConvLSTM
+configs stream with 0: every frame through the network once). An explicit ``keep`` starts the
+band at offset 0.
 """
 
 from __future__ import annotations
@@ -77,7 +79,16 @@ def inference_size(model_config: ModelConfig, height: int, width: int) -> tuple[
 
 
 def default_keep(model_config: ModelConfig, window: int) -> tuple[int, int]:
-    """``(keep, offset)`` for the model's temporal module (see the module docstring)."""
+    """``(keep, offset)`` for the model's temporal module (see the module docstring).
+
+    A config's ``stream_overlap`` (frames consecutive windows share), where set, replaces the
+    module's rule: ``keep = max(1, window - overlap)``, the band centred for ``conv3d`` (its
+    context lies on both sides), else at offset 0.
+    """
+    overlap = getattr(model_config, "stream_overlap", None)
+    if overlap is not None:
+        keep = max(1, window - int(overlap))
+        return (keep, (window - keep) // 2 if model_config.temporal == "conv3d" else 0)
     if model_config.temporal == "bilstm":
         return (max(1, window // 2), 0)
     if model_config.temporal == "conv3d":
