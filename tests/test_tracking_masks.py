@@ -4,6 +4,7 @@ pycocotools, the matrix-product Kalman formulas)."""
 
 from __future__ import annotations
 
+import pickle
 from pathlib import Path
 
 import cv2
@@ -210,6 +211,22 @@ def test_kalman_equals_the_matrix_product_formulas_exactly(nsa: bool) -> None:
             one, two = fast.update(*one, z, score), reference.update(*two, z, score)
             assert np.array_equal(one[0], two[0]) and np.array_equal(one[1], two[1])
         states.append(one)
+    many = fast.predict_many(np.stack([m for m, _ in states]), np.stack([c for _, c in states]))
+    for i, (mean, cov) in enumerate(states):
+        one = reference.predict(mean, cov)
+        assert np.array_equal(many[0][i], one[0]) and np.array_equal(many[1][i], one[1])
     measurements = xyxy_to_xyah(rng.uniform(0, 300, (5, 4)) + np.array([0, 0, 320, 320]))
     batched = fast.gating_distances(np.stack([m for m, _ in states]), np.stack([c for _, c in states]), measurements)
     assert np.array_equal(batched, np.stack([reference.gating_distance(m, c, measurements) for m, c in states]))
+
+
+@pytest.mark.parametrize("protocol", [0, pickle.HIGHEST_PROTOCOL])
+def test_detections_with_crops_pickle(protocol: int) -> None:
+    # DetectionCollector is sent between DDP ranks with pickle (all_gather_object).
+    masks = np.zeros((2, 5, 6), bool)
+    masks[0, 1:3, 2:4] = True
+    masks[1, 4, 5] = True
+    dets = FrameDetections(np.zeros((2, 4)), np.array([1, 2]), np.array([0.5, 0.6]), masks, np.ones((2, 3)))
+    back = pickle.loads(pickle.dumps(dets, protocol=protocol))
+    np.testing.assert_array_equal(back.masks, masks)
+    assert back.crops[0].box == (2, 1, 4, 3) and back.crops[1].area == 1 and (back.height, back.width) == (5, 6)

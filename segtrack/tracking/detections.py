@@ -42,8 +42,6 @@ class FrameDetections:
     the field and the expected shape. ``N = 0`` is allowed (``masks`` then keeps ``H, W``).
     """
 
-    __slots__ = ("boxes", "labels", "scores", "crops", "embeddings", "_size", "_masks")
-
     def __init__(
         self,
         boxes: object,

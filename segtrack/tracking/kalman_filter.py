@@ -155,6 +155,25 @@ class KalmanFilter:
         d = z - projected_mean
         return np.einsum("ij,ji->i", d, np.linalg.solve(s, d.T))
 
+    def predict_many(self, means: np.ndarray, covariances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`predict` of ``T`` states at once (``[T, 8]``, ``[T, 8, 8]``): the same element-wise
+        operations on stacked arrays, so the same numbers."""
+        means = np.asarray(means, dtype=np.float64).reshape(-1, 2 * NDIM)
+        covariances = np.asarray(covariances, dtype=np.float64).reshape(-1, 2 * NDIM, 2 * NDIM)
+        a, h = means[:, 2], means[:, 3]
+        pos, vel = self.std_weight_position * h, self.std_weight_velocity * h
+        std = np.stack([pos, pos, 0.5 * self.std_weight_aspect * a, pos, vel, vel, np.full_like(h, 1e-5), vel], axis=1)
+        q = np.zeros_like(covariances)
+        diagonal = np.arange(2 * NDIM)
+        q[:, diagonal, diagonal] = np.square(std)
+        new_means = means.copy()
+        new_means[:, :NDIM] += means[:, NDIM:]
+        fp = covariances.copy()
+        fp[:, :NDIM] += covariances[:, NDIM:]
+        fpf = fp.copy()
+        fpf[:, :, :NDIM] += fp[:, :, NDIM:]
+        return new_means, fpf + q
+
     def gating_distances(self, means: np.ndarray, covariances: np.ndarray, measurements: np.ndarray) -> np.ndarray:
         """:meth:`gating_distance` (without a score) of ``T`` states at once: ``means [T, 8]``,
         ``covariances [T, 8, 8]``, ``measurements [M, 4]`` -> ``[T, M]``. One batched solve

@@ -49,6 +49,14 @@ class MaskCrop:
         # ``tight``: the caller vouches that the crop is the mask's tight box (saves a pass).
         self._box: tuple[int, int, int, int] | None = (x, y, x + w, y + h) if tight and h and w else None
 
+    def __getstate__(self) -> dict[str, object]:
+        # Slots need explicit state for pickle protocols 0 and 1 (collectors are pickled).
+        return {name: getattr(self, name) for name in self.__slots__}
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        for name, value in state.items():
+            setattr(self, name, value)
+
     @classmethod
     def empty(cls, height: int, width: int) -> "MaskCrop":
         return cls(np.zeros((0, 0), bool), 0, 0, height, width)

@@ -19,8 +19,6 @@ class TrackedObject:
     constructor takes the mask as either a frame array or a ``MaskCrop``.
     """
 
-    __slots__ = ("track_id", "class_id", "score", "crop", "box")
-
     def __init__(self, track_id: int, class_id: int, score: float, mask: np.ndarray | MaskCrop, box: np.ndarray) -> None:
         self.track_id = track_id
         self.class_id = class_id

@@ -71,9 +71,14 @@ class Track:
     def is_deleted(self) -> bool:
         return self.state is TrackState.DELETED
 
-    def predict(self, kalman: KalmanFilter | None) -> None:
-        """Advance one frame (before matching): age and time since update grow by one."""
-        if kalman is not None and self.mean is not None and self.covariance is not None:
+    def predict(self, kalman: KalmanFilter | None, predicted: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """Advance one frame (before matching): age and time since update grow by one.
+
+        ``predicted``: this track's ``(mean, covariance)`` already predicted by the caller (the
+        tracker predicts all tracks in one :meth:`KalmanFilter.predict_many`)."""
+        if predicted is not None:
+            self.mean, self.covariance = predicted
+        elif kalman is not None and self.mean is not None and self.covariance is not None:
             self.mean, self.covariance = kalman.predict(self.mean, self.covariance)
         self.age += 1
         self.time_since_update += 1

@@ -58,8 +58,7 @@ class Tracker:
     def update(self, detections: FrameDetections) -> list[TrackedObject]:
         """Track one frame; returns the confirmed tracks matched in it, masks made disjoint."""
         self._check_frame(detections)
-        for track in self.tracks:
-            track.predict(self.kalman)
+        self._predict()
         areas = detections.mask_areas()
         for class_id, options in self.config.classes.items():
             dets = self._filter_detections(detections, areas, class_id, options, options.score_threshold)
@@ -78,6 +77,17 @@ class Tracker:
         return self._output()
 
     # -- steps -------------------------------------------------------------------------------
+
+    def _predict(self) -> None:
+        if self.kalman is None or not self.tracks:
+            for track in self.tracks:
+                track.predict(None)
+            return
+        means, covariances = self.kalman.predict_many(
+            np.stack([t.mean for t in self.tracks]), np.stack([t.covariance for t in self.tracks])
+        )
+        for track, mean, covariance in zip(self.tracks, means, covariances):
+            track.predict(self.kalman, (mean, covariance))
 
     def _check_frame(self, detections: FrameDetections) -> None:
         if not isinstance(detections, FrameDetections):
