@@ -25,3 +25,16 @@ smoothing:
   acceleration_sigma: 2.0    # m/s^2, relative acceleration of object and ego car
   unreliable_scale: 4.0      # noise factor for a measurement whose cue is hidden
   fps: 10.0                  # KITTI frame rate
+tracking:                    # 3D tracker (Hungarian on 3D distance, births and deaths as AB3DMOT)
+  filter: kalman             # kalman | particle
+  acceleration_sigma: 3.0    # m/s^2, white-noise acceleration of the constant-velocity model
+  gate_distance: 2.0         # metres: a detection farther than this from a track's prediction ...
+  gate_per_metre: 0.1        # ... plus this per metre of range, starts a new track instead
+  min_hits: 3                # matches before a track is reported (AB3DMOT)
+  max_age: 2                 # frames a track may go unmatched before it dies (AB3DMOT on KITTI)
+  num_particles: 300         # particle filter only
+  seed: 0                    # particle filter draws
+  fps: 10.0
+  noise_base: 0.2            # metres: measurement spread of a 3D position ...
+  noise_along_ray: 0.05      # ... plus this fraction of the range along the viewing ray
+  noise_across_ray: 0.01     # ... and this fraction across it

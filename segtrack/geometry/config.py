@@ -1,4 +1,4 @@
-"""Geometry configuration: camera height, class priors and smoothing (YAML).
+"""Geometry configuration: camera height, class priors, smoothing and 3D tracking (YAML).
 
 ``configs/geometry/default.yaml`` spells out every value. Every key is optional; an unknown key
 or a value of the wrong kind raises :class:`GeometryConfigError` naming the file and the key.
@@ -18,6 +18,7 @@ import yaml
 from segtrack.geometry.distance import ESTIMATORS, ClassPrior
 from segtrack.geometry.ground import KITTI_CAMERA_HEIGHT
 from segtrack.geometry.smoothing import SmoothingConfig
+from segtrack.geometry.track3d import Track3DConfig
 
 CLASSES = ("car", "pedestrian")
 
@@ -44,6 +45,7 @@ class GeometryConfig:
     smooth: bool = True
     classes: dict[str, ClassPrior] = field(default_factory=_default_priors)
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
+    tracking: Track3DConfig = field(default_factory=Track3DConfig)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any] | None, where: str | None = None) -> "GeometryConfig":
@@ -75,6 +77,7 @@ class GeometryConfig:
             priors[name] = _section(ClassPrior, section, priors[name], where, f"classes.{name}")
         values["classes"] = priors
         values["smoothing"] = _section(SmoothingConfig, data.get("smoothing"), default.smoothing, where, "smoothing")
+        values["tracking"] = _section(Track3DConfig, data.get("tracking"), default.tracking, where, "tracking")
         return cls(**values)
 
     @classmethod

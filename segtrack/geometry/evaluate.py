@@ -20,11 +20,10 @@ import numpy as np
 from pycocotools import mask as mask_utils
 
 from segtrack.data import CAR, PEDESTRIAN, MotsSequence, read_mots_txt
-from segtrack.geometry.calib import CameraIntrinsics, read_calib
 from segtrack.geometry.config import GeometryConfig
 from segtrack.geometry.distance import ESTIMATORS, estimate_distance
-from segtrack.geometry.labels import Label3D, read_labels
 from segtrack.geometry.measure import measure_masks
+from segtrack.geometry.sequence import SequenceGeometry, load_sequence_geometry
 from segtrack.geometry.smoothing import TrackSmoother
 
 CLASS_OF_ID = {CAR: "car", PEDESTRIAN: "pedestrian"}
@@ -47,27 +46,6 @@ class DistanceRecord:
     true_x: float
     estimates: dict[str, float]
     reliable: dict[str, bool]
-
-
-@dataclass(frozen=True)
-class SequenceGeometry:
-    """What the geometry stages read for one sequence of the KITTI tracking layout."""
-
-    name: str
-    camera: CameraIntrinsics
-    labels: dict[tuple[int, int], Label3D]
-    poses_path: Path
-
-
-def load_sequence_geometry(kitti_tracking: str | os.PathLike, name: str) -> SequenceGeometry:
-    """``calib/<name>.yaml``, ``label_02/<name>.txt`` and the path of ``poses/<name>.txt``."""
-    root = Path(kitti_tracking)
-    return SequenceGeometry(
-        name=name,
-        camera=read_calib(root / "calib" / f"{name}.yaml"),
-        labels=read_labels(root / "label_02" / f"{name}.txt"),
-        poses_path=root / "poses" / f"{name}.txt",
-    )
 
 
 def _decode(rles: list[dict]) -> np.ndarray:
