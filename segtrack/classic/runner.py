@@ -1,0 +1,205 @@
+"""``track_classic_source``: the classic tracker over every sequence of a source, written like ``segtrack track``.
+
+Same sources (:func:`segtrack.inference.sources.open_sources`: video file, image folder, KITTI
+sequence folder, dataset root with a seqmap), same outputs (``<seq>.txt`` in KITTI MOTS format,
+optional PNG instance maps, overlay video, ``run.seqmap``, ``summary.json``), same atomic output
+folder, because the tracker emits the same :class:`segtrack.tracking.TrackedObject` stream.
+
+Per sequence the first ``background.bootstrap_frames`` frames are held (the background starts
+from their median), then every frame goes background -> blobs -> classes -> tracker -> writers.
+``summary.json`` has the network runner's keys where they apply (``frames``, ``fps``, ``tracks``,
+``sequences`` with ``frames``, ``size``, ``tracks``, ``objects``, ``skipped_frames``,
+``frames_lost``, ``ended_early``, ``outputs``), plus ``method: "classic"``, the resolved
+``config``, per sequence ``track_lengths`` (frames output per track id), ``background_resets``
+``background_realignments`` and ``stage_seconds`` (background, blobs, tracker, writers).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from contextlib import ExitStack
+from itertools import chain, islice
+from pathlib import Path
+from typing import Any, Sequence
+
+from tqdm import tqdm
+
+from segtrack.classic.background import BackgroundModel
+from segtrack.classic.blobs import extract_blobs
+from segtrack.classic.classify import classify_blobs
+from segtrack.classic.config import ClassicConfig
+from segtrack.classic.tracker import ClassicTracker
+from segtrack.data import CAR, CLASS_NAMES, PEDESTRIAN
+from segtrack.data.seqmap import SeqmapEntry, write_seqmap
+from segtrack.inference.sources import CorruptFrame, FrameSource, open_sources
+from segtrack.inference.writers import MotsTxtWriter, OverlayRenderer, OverlayVideoWriter, PngInstanceWriter
+from segtrack.utils.atomic import atomic_directory, atomic_write_text, check_outside_inputs, check_replaceable_folder
+
+RUN_SEQMAP = "run.seqmap"
+
+
+def resolve_config(config: ClassicConfig | dict | str | os.PathLike | None) -> ClassicConfig:
+    """A ``ClassicConfig`` from itself, a dict, a YAML path, or ``None`` (the defaults)."""
+    if config is None:
+        return ClassicConfig()
+    if isinstance(config, ClassicConfig):
+        config.validate()
+        return config
+    if isinstance(config, dict):
+        return ClassicConfig.from_dict(config)
+    return ClassicConfig.from_yaml(config)
+
+
+def track_classic_source(
+    source: str | os.PathLike | Sequence[FrameSource],
+    out_dir: str | os.PathLike,
+    config: ClassicConfig | dict | str | os.PathLike | None = None,
+    write_png: bool = False,
+    write_video: bool = True,
+    trajectories: bool = False,
+    overwrite: bool = False,
+    seqmap: str | os.PathLike | None = None,
+    progress: bool = True,
+    max_frames: int | None = None,
+) -> dict[str, Any]:
+    """Track every sequence of ``source`` with the classic tracker; write the outputs to ``out_dir``.
+
+    ``config``: a :class:`ClassicConfig`, its dict, a YAML path or ``None``. Other arguments as in
+    :func:`segtrack.inference.track_source`. Returns the summary also written to
+    ``out_dir/summary.json``. Raises ``FileExistsError``, ``FileNotFoundError`` or ``ValueError``
+    (bad source, config or option); ``out_dir`` is then left as it was.
+    """
+    out_path = Path(out_dir)
+    inputs = [*_input_paths(source), seqmap, config if isinstance(config, (str, os.PathLike)) else None]
+    check_outside_inputs(out_path, inputs)
+    check_replaceable_folder(out_path, overwrite)
+    cfg = resolve_config(config)
+    sources = list(source) if isinstance(source, (list, tuple)) else open_sources(source, seqmap, max_frames)
+    if not sources:
+        raise ValueError(f"{source}: no sequences to run")
+    names = [s.name for s in sources]
+    if len(set(names)) != len(names):
+        raise ValueError(f"{source}: sequence names repeat ({names}); each needs its own <seq>.txt")
+    started = time.perf_counter()
+    summary: dict[str, Any] = {
+        "method": "classic",
+        "frames": 0,
+        "fps": 0.0,
+        "tracks": {"car": 0, "pedestrian": 0},
+        "sequences": {},
+        "config": cfg.to_dict(),
+    }
+    with atomic_directory(out_path, overwrite=overwrite, inputs=inputs) as tmp:
+        for src in sources:
+            seq = _run_sequence(src, tmp, cfg, write_png, write_video, trajectories, progress)
+            summary["sequences"][src.name] = seq
+            summary["frames"] += seq["frames"]
+            for name in ("car", "pedestrian"):
+                summary["tracks"][name] += seq["tracks"][name]
+        elapsed = time.perf_counter() - started
+        summary["fps"] = summary["frames"] / elapsed if elapsed > 0 else 0.0
+        ran = [SeqmapEntry(n, s["first_frame"], s["last_frame"]) for n, s in summary["sequences"].items() if s["first_frame"] is not None]
+        if ran:
+            write_seqmap(tmp / RUN_SEQMAP, ran)
+            summary["seqmap"] = RUN_SEQMAP
+        atomic_write_text(tmp / "summary.json", json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _input_paths(source: Any) -> list[str | os.PathLike]:
+    if isinstance(source, (str, os.PathLike)):
+        return [source]
+    return [s.path for s in source if getattr(s, "path", None) is not None]
+
+
+def _run_sequence(
+    src: FrameSource, out: Path, cfg: ClassicConfig, write_png: bool, write_video: bool, trajectories: bool, show_progress: bool
+) -> dict[str, Any]:
+    bar = tqdm(total=src.expected_frames(), desc=src.name, unit="frame", file=sys.stderr, disable=not show_progress, mininterval=1.0)
+
+    def on_corrupt(source: FrameSource, item: CorruptFrame) -> None:
+        # Warnings are printed with or without the bar.
+        tqdm.write(f"warning: {source.path}: frame {item.index} skipped: {item.reason}", file=sys.stderr)
+
+    src.on_corrupt = on_corrupt
+    outputs = {"txt": f"{src.name}.txt"}
+    if write_png:
+        outputs["png"] = f"instances/{src.name}"
+    if write_video:
+        outputs["video"] = f"{src.name}_overlay.mp4"
+    renderer = OverlayRenderer(trajectories=trajectories)
+    lengths: dict[int, int] = {}
+    classes: dict[int, int] = {}
+    stages = {"background": 0.0, "blobs": 0.0, "tracker": 0.0, "writers": 0.0}
+    frames_done = objects_written = 0
+    first_frame = last_frame = None
+    size: tuple[int, int] | None = None
+    background: BackgroundModel | None = None
+    tracker = ClassicTracker(cfg.tracker)
+    started = time.perf_counter()
+    with ExitStack() as stack:
+        txt = stack.enter_context(MotsTxtWriter(out / outputs["txt"]))
+        png = PngInstanceWriter(out / outputs["png"]) if write_png else None
+        video: OverlayVideoWriter | None = None
+        frames = iter(src)
+        # The background starts from the median of the first frames, so hold them first.
+        held = list(islice(frames, max(1, cfg.background.bootstrap_frames)))
+        for frame in chain(held, frames):
+            if background is None:
+                size = frame.size
+                background = BackgroundModel(cfg.background, size)
+                t0 = time.perf_counter()
+                if cfg.background.bootstrap_frames > 0:
+                    background.bootstrap([f.image for f in held])
+                stages["background"] += time.perf_counter() - t0
+                held = []  # the chain holds its own reference; let frames go as they are used
+            h, w = frame.size
+            t0 = time.perf_counter()
+            fg = background.apply(frame.image)
+            t1 = time.perf_counter()
+            blobs = extract_blobs(fg, (h, w), cfg.blobs)
+            classify_blobs(blobs, (h, w), cfg.classify)
+            t2 = time.perf_counter()
+            tracked = tracker.update(frame.image, blobs)
+            t3 = time.perf_counter()
+            objects_written += txt.write_frame(frame.index, tracked, h, w)
+            for obj in tracked:
+                lengths[obj.track_id] = lengths.get(obj.track_id, 0) + 1
+                classes[obj.track_id] = int(obj.class_id)
+            if png is not None:
+                png.write_frame(frame.index, tracked, h, w)
+            if write_video:
+                if video is None:
+                    video = stack.enter_context(OverlayVideoWriter(out / outputs["video"], src.fps, (h, w)))
+                video.write(renderer.render(frame.image, tracked))
+            t4 = time.perf_counter()
+            for key, value in zip(stages, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+                stages[key] += value
+            frames_done += 1
+            if first_frame is None:
+                first_frame = frame.index
+            last_frame = frame.index
+            bar.update()
+    bar.close()
+    elapsed = time.perf_counter() - started
+    return {
+        "frames": frames_done,
+        "first_frame": first_frame,
+        "last_frame": last_frame,
+        "frames_expected": src.expected_frames(),
+        "size": list(size) if size is not None else None,
+        "fps": frames_done / elapsed if elapsed > 0 else 0.0,
+        "tracks": {CLASS_NAMES[c]: sum(1 for k in classes.values() if k == c) for c in (CAR, PEDESTRIAN)},
+        "objects": objects_written,
+        "track_lengths": {str(k): v for k, v in sorted(lengths.items())},
+        "background_resets": background.resets if background is not None else 0,
+        "background_realignments": background.realignments if background is not None else 0,
+        "stage_seconds": stages,
+        "skipped_frames": [{"index": c.index, "reason": c.reason} for c in src.corrupt],
+        "frames_lost": len(src.corrupt) + (src.ended_early.lost if src.ended_early is not None else 0),
+        "ended_early": src.ended_early._asdict() if src.ended_early is not None else None,
+        "outputs": outputs,
+    }
