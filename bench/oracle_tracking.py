@@ -12,11 +12,13 @@ A noise *level* ``n`` multiplies all four base rates (``--drop --morph --embeddi
 level 0 is perfect detections with perfect vectors. The same detections (fixed seed per
 sequence and level) go to every tracker option, so differences come from the tracker alone.
 Results are scored with ``segtrack.metrics.evaluate`` (sMOTSA and IDS per class); tracker fps
-counts only ``Tracker.update`` calls.
+counts only ``Tracker.update`` calls. Masks reach the tracker as box crops decoded straight from
+the RLE (:func:`segtrack.tracking.decode_rle`), as a detector pasting into its boxes hands them over.
 
     python bench/oracle_tracking.py                  # 3 val sequences, levels 0 0.5 1
     python bench/oracle_tracking.py --full --json    # all 9 val sequences
     python bench/oracle_tracking.py --out /tmp/oracle  # also the track files, to diff two versions
+    python bench/oracle_tracking.py --clock cpu      # fps from CPU time (a loaded, shared machine)
 """
 
 from __future__ import annotations
@@ -149,16 +151,24 @@ def make_oracle_detections(gt: MotsSequence, num_frames: int, noise: Noise, seed
     return frames
 
 
-def run_tracker(config: TrackerConfig, name: str, frames: list[OracleFrame], height: int, width: int) -> tuple[MotsSequence, float]:
-    """Track all frames; returns the result sequence and the seconds spent in ``Tracker.update``."""
+CLOCKS: dict[str, Callable[[], float]] = {"wall": time.perf_counter, "cpu": time.process_time}
+
+
+def run_tracker(
+    config: TrackerConfig, name: str, frames: list[OracleFrame], height: int, width: int, clock: str = "wall"
+) -> tuple[MotsSequence, float]:
+    """Track all frames; returns the result sequence and the seconds spent in ``Tracker.update``
+    (by ``clock``: ``wall`` time, or this process's ``cpu`` time, which other processes on a
+    shared machine do not inflate)."""
     tracker = Tracker(config)
     objects = []
     spent = 0.0
+    now = CLOCKS[clock]
     for t, frame in enumerate(frames):
         dets = frame.decode(height, width)  # decoding is the detector's cost, not the tracker's
-        start = time.perf_counter()
+        start = now()
         tracked = tracker.update(dets)
-        spent += time.perf_counter() - start
+        spent += now() - start
         objects += tracked_to_mots(t, tracked, height, width)
     return MotsSequence.from_objects(name, objects), spent
 
@@ -177,6 +187,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--iou-rule", default="trackeval", choices=["trackeval", "mots_tools"])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true", help="print the JSON report only")
+    parser.add_argument("--clock", choices=sorted(CLOCKS), default="wall",
+                        help="what tracker_fps divides by: wall time in Tracker.update (default) or the process's CPU "
+                             "time there (steadier when other processes load the machine)")
     parser.add_argument("--out", type=Path, default=None,
                         help="also write the tracks as OUT/<option>/noise<level>/<seq>.txt (a new folder: refused if it exists)")
     args = parser.parse_args(argv)
@@ -205,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
     gt = {n: read_mots_txt(args.data / "instances_txt" / f"{n}.txt", name=n) for n in names}
     lengths = {n: entries[n].last_frame + 1 for n in names}
     default_config = TrackerConfig()
-    report: dict = {"noise": args.noise, "options": {o: {} for o in option_names}}
+    report: dict = {"noise": args.noise, "clock": args.clock, "options": {o: {} for o in option_names}}
     for level in args.noise:
         noise = base.scaled(level)
         detections = {
@@ -218,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
             results, spent, frames = {}, 0.0, 0
             for n in names:
                 height, width = gt[n].image_size
-                results[n], seconds = run_tracker(config, n, detections[n], height, width)
+                results[n], seconds = run_tracker(config, n, detections[n], height, width, args.clock)
                 spent += seconds
                 frames += lengths[n]
             scores = evaluate(gt, results, lengths, iou_rule=args.iou_rule)

@@ -7,7 +7,9 @@ import importlib.util
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+from pycocotools import mask as mask_utils
 
 from segtrack.data import MotsSequence, read_mots_txt
 from segtrack.metrics import evaluate
@@ -57,3 +59,18 @@ def test_keep_alive_bridges_dropped_detections(gt_0014: MotsSequence) -> None:
     assert kept["car"]["IDS"] == 0
     assert lost["car"]["IDS"] > 0  # every gap starts a new id
     assert kept["car"]["sMOTSA"] > lost["car"]["sMOTSA"]
+
+
+def test_crops_from_the_rle_and_both_clocks_give_the_same_tracks(gt_0014: MotsSequence) -> None:
+    bench = _bench()
+    frames = bench.make_oracle_detections(gt_0014, FRAMES, bench.Noise(0.1, 0.5, 0.7, 1.0), seed=5)
+    height, width = gt_0014.image_size
+    for frame in frames[:5]:
+        dets = frame.decode(height, width)
+        full = mask_utils.decode(frame.rles).transpose(2, 0, 1).astype(bool)
+        np.testing.assert_array_equal(dets.masks, full)
+    wall, wall_s = bench.run_tracker(TrackerConfig(), "0014", frames, height, width, clock="wall")
+    cpu, cpu_s = bench.run_tracker(TrackerConfig(), "0014", frames, height, width, clock="cpu")
+    assert wall_s > 0 and cpu_s > 0
+    lines = [(o.frame, o.obj_id, o.class_id, o.rle) for o in wall.objects()]
+    assert len(lines) > 100 and lines == [(o.frame, o.obj_id, o.class_id, o.rle) for o in cpu.objects()]
