@@ -1,5 +1,5 @@
 # Road geometry for KITTI's rig: distance of tracked masks, 3D tracks and driver warnings.
-# Every key is optional; docs/geometry.md has the runs that chose the priors (train split).
+# Every key is optional; docs/geometry.md has the runs that chose the values (train split).
 camera_height: 1.65          # metres above the road (KITTI's rig)
 estimator: fused             # ground | height | fused (both cues, weighted least squares)
 smooth: true                 # smooth the depth along each track (Kalman, constant velocity)
@@ -38,3 +38,14 @@ tracking:                    # 3D tracker (Hungarian on 3D distance, births and 
   noise_base: 0.2            # metres: measurement spread of a 3D position ...
   noise_along_ray: 0.05      # ... plus this fraction of the range along the viewing ray
   noise_across_ray: 0.01     # ... and this fraction across it
+warnings:                    # driver warnings (rules of the behaviour-analysis chapter of seed 001)
+  lane_half_width: 1.75      # metres: the ego lane is |x| < this (3.5 m lanes)
+  roi_depth: 20.0            # metres: warning region of interest = ego lane up to this depth
+  lead_depth: 40.0           # metres: a car in the ego lane this close is watched for deceleration
+  decel_frames: 3            # distance decreasing over this many consecutive frames ...
+  decel_min_drop: 0.3        # ... by at least this many metres in all: deceleration warning
+  prediction_horizon: 0.5    # seconds: predicted position inside the ego lane: lane-change warning
+  ttc_threshold: 2.5         # seconds: time to collision below this in the ego lane: TTC warning
+  min_closing_speed: 0.5     # m/s: slower closing gives no TTC
+  merge_gap: 2               # frames: warnings of one track and kind this close form one event
+  acceleration_sigma: 1.0    # m/s^2: smoothness of the per-track velocity the rules read

@@ -1,4 +1,4 @@
-"""Geometry configuration: camera height, class priors, smoothing and 3D tracking (YAML).
+"""Geometry configuration: camera height, class priors, smoothing, 3D tracking and warnings (YAML).
 
 ``configs/geometry/default.yaml`` spells out every value. Every key is optional; an unknown key
 or a value of the wrong kind raises :class:`GeometryConfigError` naming the file and the key.
@@ -15,6 +15,7 @@ from typing import Any, Mapping
 
 import yaml
 
+from segtrack.geometry.behaviour import WarningConfig
 from segtrack.geometry.distance import ESTIMATORS, ClassPrior
 from segtrack.geometry.ground import KITTI_CAMERA_HEIGHT
 from segtrack.geometry.smoothing import SmoothingConfig
@@ -46,6 +47,7 @@ class GeometryConfig:
     classes: dict[str, ClassPrior] = field(default_factory=_default_priors)
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
     tracking: Track3DConfig = field(default_factory=Track3DConfig)
+    warnings: WarningConfig = field(default_factory=WarningConfig)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any] | None, where: str | None = None) -> "GeometryConfig":
@@ -78,6 +80,7 @@ class GeometryConfig:
         values["classes"] = priors
         values["smoothing"] = _section(SmoothingConfig, data.get("smoothing"), default.smoothing, where, "smoothing")
         values["tracking"] = _section(Track3DConfig, data.get("tracking"), default.tracking, where, "tracking")
+        values["warnings"] = _section(WarningConfig, data.get("warnings"), default.warnings, where, "warnings")
         return cls(**values)
 
     @classmethod

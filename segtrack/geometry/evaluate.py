@@ -44,6 +44,7 @@ class DistanceRecord:
     class_name: str
     true_z: float
     true_x: float
+    lateral_per_depth: float  # (u - cx) / fx of the mask's centre column: x = lateral_per_depth * z
     estimates: dict[str, float]
     reliable: dict[str, bool]
 
@@ -88,6 +89,7 @@ def distance_records(mots: MotsSequence, geometry: SequenceGeometry, config: Geo
                     class_name=class_name,
                     true_z=label.location[2],
                     true_x=label.location[0],
+                    lateral_per_depth=(m.u_center - camera.cx) / camera.fx,
                     estimates=estimates,
                     reliable=reliable,
                 )
