@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from segtrack.training.datamodule import MotsDataModule
-from segtrack.training.module import SegTrackModule, lr_factor_fn
+from segtrack.training.module import SegTrackModule
+from segtrack.training.schedules import lr_factor_fn
 from segtrack.pipeline import DetectionCollector, flatten_metrics, frame_detections
 
 TINY_NET = {"backbone_depth": 18, "base_width": 8, "norm": "group", "temporal": "none", "mask_head_channels": 8}
@@ -59,6 +60,8 @@ def test_tracker_overrides_merge_per_class() -> None:
     assert (car.keep_alive, car.score_threshold) == (4, 0.85)
     assert module.hparams["tracker"]["classes"]["pedestrian"]["keep_alive"] == 9
     assert module.hparams["model_config"]["base_width"] == 8
+    with pytest.raises(ValueError, match=r"^model.init_args.tracker_overrides: classes.car.keep_alive: must be >= 0"):
+        SegTrackModule(network=TINY_NET, tracker_overrides={"classes": {"car": {"keep_alive": -1}}})
 
 
 def test_lr_schedules() -> None:

@@ -18,6 +18,9 @@ import torch
 from lightning.pytorch import LightningDataModule
 from torch.utils.data import DataLoader, Dataset, Sampler
 
+from segtrack.data.augment import IDENTITY, WindowAugment
+from segtrack.data.window_dataset import MotsWindowDataset, collate_windows
+from segtrack import synth
 from segtrack.training.validation import ValSequence
 
 
@@ -63,7 +66,7 @@ class ReplayableWindows(Dataset):
     window exactly as the uninterrupted run did, whatever the number of workers.
     """
 
-    def __init__(self, windows: Any, augment: Optional[dict[str, Any]], seed: int) -> None:
+    def __init__(self, windows: MotsWindowDataset, augment: Optional[dict[str, Any]], seed: int) -> None:
         self.windows = windows
         self.augment = dict(augment) if augment else None
         self.seed = int(seed)
@@ -72,8 +75,6 @@ class ReplayableWindows(Dataset):
         return len(self.windows)
 
     def __getitem__(self, key: tuple[int, int]) -> Any:
-        from segtrack.data.augment import IDENTITY, WindowAugment
-
         epoch, index = key
         params = IDENTITY
         if self.augment is not None:
@@ -85,7 +86,7 @@ class ReplayableWindows(Dataset):
 class ValSequences(Dataset):
     """The val sequences of a window dataset's index, as :class:`ValSequence` items (in seqmap order)."""
 
-    def __init__(self, windows: Any) -> None:
+    def __init__(self, windows: MotsWindowDataset) -> None:
         self.windows = windows
         index = windows.index
         self.sequences: list[ValSequence] = []
@@ -102,7 +103,7 @@ class ValSequences(Dataset):
         return self.sequences[i]
 
 
-def _windows_of(dataset: Any, ids: list[int]) -> Iterator[Any]:
+def _windows_of(dataset: MotsWindowDataset, ids: list[int]) -> Iterator[Any]:
     return (dataset[i] for i in ids)
 
 
@@ -182,11 +183,11 @@ class MotsDataModule(LightningDataModule):
                                  "(the KITTI MOTS annotations folder and the seqmap to render)")
         self.shuffle = shuffle
         self.seed = int(seed)
-        self.train_set: Optional[Dataset] = None
+        self.train_set: Optional[MotsWindowDataset] = None
         self.train_sampler: Optional[EpochReplaySampler] = None
         self._resume: Optional[tuple[int, int]] = None
-        self.val_set: Optional[Dataset] = None
-        self.val_windows: Optional[Dataset] = None
+        self.val_set: Optional[ValSequences] = None
+        self.val_windows: Optional[MotsWindowDataset] = None
 
     def _seqmap(self, path: str) -> Path:
         p = Path(path)
@@ -197,18 +198,14 @@ class MotsDataModule(LightningDataModule):
         if self.root.exists():
             return
         if self.generate_procedural is not None:
-            from segtrack.synth import generate_procedural
-
-            generate_procedural(self.root, **self.generate_procedural)
+            synth.generate_procedural(self.root, **self.generate_procedural)
         elif self.generate_replay is not None:
-            from segtrack.synth import render_replay
-
             opts = dict(self.generate_replay)
             annotations, seqmap = opts.pop("annotations_dir"), opts.pop("seqmap")
             for key, path in (("annotations_dir", annotations), ("seqmap", seqmap)):
                 if not Path(path).exists():
                     raise FileNotFoundError(f"data.init_args.generate_replay.{key}: {path} not found")
-            render_replay(annotations, seqmap, self.root, **opts)
+            synth.render_replay(annotations, seqmap, self.root, **opts)
 
     def _check_root(self) -> None:
         if not self.root.is_dir():
@@ -217,18 +214,13 @@ class MotsDataModule(LightningDataModule):
             raise FileNotFoundError(f"data.init_args.root: dataset root {self.root} does not exist{hint}")
 
     def _validate_augment(self) -> None:
-        from segtrack.data.augment import WindowAugment
-
         if self.augment:
             try:
                 WindowAugment(**self.augment)
             except (TypeError, ValueError) as err:
                 raise ValueError(f"data.init_args.augment: {err}") from err
 
-    def _dataset(self, seqmap: str, window: int, stride: int, augment: Optional[dict[str, Any]]) -> Dataset:
-        from segtrack.data.augment import WindowAugment
-        from segtrack.data.window_dataset import MotsWindowDataset
-
+    def _dataset(self, seqmap: str, window: int, stride: int, augment: Optional[dict[str, Any]]) -> MotsWindowDataset:
         path = self._seqmap(seqmap)
         if not path.is_file():
             raise FileNotFoundError(f"seqmap {path} not found (data.init_args: root={self.root}, seqmap={seqmap})")
@@ -263,8 +255,6 @@ class MotsDataModule(LightningDataModule):
             # Lightning swaps in a DistributedSampler (its own per-epoch shuffle); the data
             # order of a resumed epoch is then Lightning's, not replayed.
             return self._loader(self.train_set, shuffle=self.shuffle)
-        from segtrack.data.window_dataset import collate_windows
-
         self.train_sampler = EpochReplaySampler(len(self.train_set), self.shuffle, self.seed)
         if self._resume is not None:
             epoch, batches = self._resume
@@ -300,9 +290,7 @@ class MotsDataModule(LightningDataModule):
         # consumes frames as fast as one reader decodes them).
         return DataLoader(self.val_set, batch_size=1, shuffle=False, num_workers=0, collate_fn=_one_sequence)
 
-    def _loader(self, dataset: Any, shuffle: bool) -> DataLoader:
-        from segtrack.data.window_dataset import collate_windows
-
+    def _loader(self, dataset: MotsWindowDataset, shuffle: bool) -> DataLoader:
         return DataLoader(
             dataset,
             batch_size=self.batch_size,

@@ -1,7 +1,9 @@
 """``SegTrackModule``: the thin LightningModule around :class:`segtrack.models.SegTrackNet`.
 
-It owns the steps, the loss-weight table, the optimiser and schedule, and logging. The network it
-wraps (``self.net``) imports no Lightning, so export and inference never need this file.
+It owns the steps, the loss-weight table and logging; the optimiser and learning-rate schedule
+come from :mod:`segtrack.training.schedules`, the tracker validation runs from
+:meth:`segtrack.tracking.TrackerConfig.with_overrides`. The network it wraps (``self.net``)
+imports no Lightning, so export and inference never need this file.
 
 Logged scalars: ``train/<loss>`` (raw), ``train/weighted/<loss>``, ``train/loss`` (weighted sum),
 ``lr`` (by ``LearningRateMonitor``), and after each validation epoch ``val/sMOTSA_car``,
@@ -13,20 +15,24 @@ Logged scalars: ``train/<loss>`` (raw), ``train/weighted/<loss>``, ``train/loss`
 from __future__ import annotations
 
 import math
-import os
 import re
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any, Optional
 
 import numpy as np
 import torch
-from lightning.pytorch import LightningModule
+from lightning.pytorch import LightningDataModule, LightningModule
 from lightning.pytorch.utilities import rank_zero_info, rank_zero_warn
+from lightning.pytorch.utilities.types import OptimizerLRSchedulerConfig
 
+from segtrack.models import ModelConfig, build_model
 from segtrack.models.pretrained import PretrainedWeightsError, load_pretrained
 from segtrack.pipeline import STREAMING_KEY, DetectionCollector, flatten_metrics, track_and_evaluate
+from segtrack.tracking import TrackedObject, TrackerConfig
 from segtrack.training.callbacks import check_finite_losses
 from segtrack.training.checkpoint import MODEL_CONFIG_KEY, TRACKER_CONFIG_KEY
+from segtrack.training.cli_values import to_plain
+from segtrack.training.schedules import build_optimizer, build_scheduler, check_optimization, use_fused_adam
 from segtrack.training.validation import ValSequence, collect_sequence, gather_collectors, stream_settings
 
 #: The network's training losses and their default weights (Track R-CNN weighs all terms 1).
@@ -38,23 +44,9 @@ DEFAULT_LOSS_WEIGHTS: dict[str, float] = {
     "loss_mask": 1.0,
     "loss_association": 1.0,
 }
-OPTIMIZERS = ("adam", "adamw", "sgd")
-LR_SCHEDULES = ("constant", "step", "cosine")
 
+#: One training window as ``MotsWindowDataset`` yields it: frames, per-frame targets, info.
 Window = tuple[torch.Tensor, list[dict[str, torch.Tensor]], dict[str, Any]]
-
-
-def _plain(value: Any) -> Any:
-    """Turn jsonargparse Namespaces / tuples / Paths into plain dicts, lists and strings."""
-    if hasattr(value, "as_dict") and callable(value.as_dict):
-        value = value.as_dict()
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, os.PathLike):
-        return os.fspath(value)
-    return value
 
 
 class SegTrackModule(LightningModule):
@@ -114,16 +106,9 @@ class SegTrackModule(LightningModule):
         channels_last: bool = False,
     ) -> None:
         super().__init__()
-        from segtrack.models import ModelConfig, build_model
-
-        if optimizer not in OPTIMIZERS:
-            raise ValueError(f"model.init_args.optimizer: expected one of {OPTIMIZERS}, got {optimizer!r}")
-        if lr_schedule not in LR_SCHEDULES:
-            raise ValueError(f"model.init_args.lr_schedule: expected one of {LR_SCHEDULES}, got {lr_schedule!r}")
-        if not (lr > 0 and math.isfinite(lr)):
-            raise ValueError(f"model.init_args.lr: expected a positive learning rate, got {lr!r}")
+        check_optimization(optimizer, lr_schedule, lr)
         weights = dict(DEFAULT_LOSS_WEIGHTS)
-        for name, value in _plain(loss_weights or {}).items():
+        for name, value in to_plain(loss_weights or {}).items():
             if name not in DEFAULT_LOSS_WEIGHTS:
                 raise ValueError(f"model.init_args.loss_weights: unknown loss {name!r}; "
                                  f"expected some of {sorted(DEFAULT_LOSS_WEIGHTS)}")
@@ -134,11 +119,11 @@ class SegTrackModule(LightningModule):
             raise ValueError("model.init_args.network.backbone_weights: no longer a network field; pass the file "
                              "as model.init_args.pretrained_backbone")
         try:
-            cfg = ModelConfig.from_dict(_plain(network or {}))
+            cfg = ModelConfig.from_dict(to_plain(network or {}))
         except (TypeError, ValueError) as err:
             # Name the config key the user wrote, not the dataclass behind it.
             raise ValueError(re.sub(r"^ModelConfig\b", "model.init_args.network", str(err))) from err
-        tracker = self._resolve_tracker(tracker_config, _plain(tracker_overrides or {}))
+        tracker = _resolve_tracker(tracker_config, to_plain(tracker_overrides or {}))
 
         self.model_config = cfg
         self.loss_weights = weights
@@ -165,29 +150,16 @@ class SegTrackModule(LightningModule):
         self.hparams["network"] = cfg.to_dict()
         self.hparams[MODEL_CONFIG_KEY] = cfg.to_dict()
         self.hparams["loss_weights"] = weights
-        self.hparams[TRACKER_CONFIG_KEY] = _tracker_to_dict(tracker)
+        self.hparams[TRACKER_CONFIG_KEY] = tracker.to_dict()
 
         self.val_collector = DetectionCollector(keep_images=num_val_panels)
-        self.val_panels: list[tuple[str, np.ndarray, list[Any]]] = []
+        self.val_panels: list[tuple[str, np.ndarray, list[TrackedObject]]] = []
         self.last_val_metrics: dict[str, Any] = {}
 
-    # ------------------------------------------------------------------ configuration helpers
-    @staticmethod
-    def _resolve_tracker(path: Optional[str], overrides: dict[str, Any]) -> Any:
-        from segtrack.tracking import TrackerConfig
-
-        if path:
-            if not Path(path).is_file():
-                raise FileNotFoundError(f"model.init_args.tracker_config: {path} not found")
-            cfg = TrackerConfig.from_yaml(path)
-        else:
-            cfg = TrackerConfig()
-        if overrides:
-            cfg = _tracker_from_dict(_deep_merge(_tracker_to_dict(cfg), overrides))
-        return cfg
-
     # ------------------------------------------------------------------ steps
-    def forward(self, images: torch.Tensor, targets: Optional[list[dict[str, torch.Tensor]]] = None) -> Any:
+    def forward(
+        self, images: torch.Tensor, targets: Optional[list[dict[str, torch.Tensor]]] = None
+    ) -> tuple[dict[str, torch.Tensor], list[dict[str, torch.Tensor]]]:
         return self.net(images, targets)
 
     def setup(self, stage: str) -> None:
@@ -282,7 +254,7 @@ class SegTrackModule(LightningModule):
             return self.val_collector
         return gather_collectors(self.val_collector, self.trainer.world_size)
 
-    def _datamodule(self) -> Any:
+    def _datamodule(self) -> Optional[LightningDataModule]:
         return getattr(self._trainer, "datamodule", None) if self._trainer is not None else None
 
     def _val_root(self) -> Optional[str]:
@@ -305,86 +277,24 @@ class SegTrackModule(LightningModule):
             torch.set_rng_state(state)
 
     # ------------------------------------------------------------------ optimisation
-    def _use_fused_adam(self, params: list[torch.nn.Parameter]) -> Optional[bool]:
-        """Adam's fused kernel when training on the CPU: one kernel for all tensors instead of a loop
-        over them; for the demo's 116 tensors the optimiser step takes 3.2 instead of 14.2 ms and the
-        whole training step is 1.06x faster (``bench/train_step.py``). Elsewhere torch's default
-        (foreach on CUDA); not under mixed precision (``16-mixed`` or ``bf16-mixed``), where
-        Lightning's AMP plugin refuses gradient clipping with a fused optimiser (which could unscale
-        internally)."""
-        precision = str(getattr(self.trainer, "precision", "32")) if self._trainer is not None else "32"
-        if "mixed" in precision or precision.startswith("16") or not params:
-            return None
-        return True if all(p.device.type == "cpu" and p.dtype == torch.float32 for p in params) else None
-
-    def configure_optimizers(self) -> Any:
+    def configure_optimizers(self) -> OptimizerLRSchedulerConfig:
         hp = self.hparams
         params = [p for p in self.net.parameters() if p.requires_grad]
-        fused = self._use_fused_adam(params)
-        if hp.optimizer == "adam":
-            opt: torch.optim.Optimizer = torch.optim.Adam(params, lr=hp.lr, weight_decay=hp.weight_decay, fused=fused)
-        elif hp.optimizer == "adamw":
-            opt = torch.optim.AdamW(params, lr=hp.lr, weight_decay=hp.weight_decay, fused=fused)
-        else:
-            opt = torch.optim.SGD(params, lr=hp.lr, momentum=hp.momentum, weight_decay=hp.weight_decay)
-        total_steps = max(1, int(self.trainer.estimated_stepping_batches)) if self.trainer is not None else 1
-        factor = lr_factor_fn(hp.lr_schedule, hp.warmup_steps, list(hp.lr_milestones or []), hp.lr_gamma,
-                              hp.min_lr_ratio, total_steps)
-        scheduler = torch.optim.lr_scheduler.LambdaLR(opt, factor)
+        precision = str(self.trainer.precision) if self._trainer is not None else "32"
+        opt = build_optimizer(hp.optimizer, params, hp.lr, hp.weight_decay, hp.momentum,
+                              use_fused_adam(params, precision))
+        total_steps = max(1, int(self.trainer.estimated_stepping_batches)) if self._trainer is not None else 1
+        scheduler = build_scheduler(opt, hp.lr_schedule, hp.warmup_steps, list(hp.lr_milestones or []), hp.lr_gamma,
+                                    hp.min_lr_ratio, total_steps)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": scheduler, "interval": "step", "name": "lr"}}
 
 
-def lr_factor_fn(
-    schedule: str,
-    warmup_steps: int,
-    milestones: list[int],
-    gamma: float,
-    min_ratio: float,
-    total_steps: int,
-) -> Callable[[int], float]:
-    """The multiplier of the base learning rate at optimiser step ``s`` (for ``LambdaLR``).
-
-    A pure function of the step: the wall clock never enters, so two runs of one config, and a
-    run resumed from a checkpoint, follow the same learning rates.
-    """
-
-    def factor(step: int) -> float:
-        if schedule == "step":
-            value = gamma ** sum(1 for m in milestones if step >= m)
-        elif schedule == "cosine":
-            progress = min(1.0, step / max(1, total_steps - 1))
-            value = min_ratio + (1.0 - min_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress))
-        else:
-            value = 1.0
-        if warmup_steps > 0 and step < warmup_steps:
-            value *= 0.1 + 0.9 * step / warmup_steps
-        return value
-
-    return factor
-
-
-def _deep_merge(base: dict[str, Any], changes: dict[str, Any]) -> dict[str, Any]:
-    """``base`` updated by ``changes``, merging nested mappings key by key (per-class options)."""
-    out = dict(base)
-    for key, value in changes.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _deep_merge(out[key], value)
-        else:
-            out[key] = value
-    return out
-
-
-def _tracker_to_dict(cfg: Any) -> dict[str, Any]:
-    if hasattr(cfg, "to_dict"):
-        return _plain(cfg.to_dict())
-    import dataclasses
-
-    return _plain(dataclasses.asdict(cfg))
-
-
-def _tracker_from_dict(data: dict[str, Any]) -> Any:
-    from segtrack.tracking import TrackerConfig
-
-    if hasattr(TrackerConfig, "from_dict"):
-        return TrackerConfig.from_dict(data)
-    return TrackerConfig(**data)
+def _resolve_tracker(path: Optional[str], overrides: dict[str, Any]) -> TrackerConfig:
+    """The tracker validation runs: the YAML at ``path`` (else the defaults) with ``overrides``."""
+    if path:
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"model.init_args.tracker_config: {path} not found")
+        cfg = TrackerConfig.from_yaml(path)
+    else:
+        cfg = TrackerConfig()
+    return cfg.with_overrides(overrides, where="model.init_args.tracker_overrides") if overrides else cfg
