@@ -2,16 +2,15 @@
 # model (Table 3 cfg9: ResNet+PONO in every stage, Bi-ConvLSTM w=0.8, association vectors from
 # the mask) shrunk to train from scratch on 2 CPU cores within minutes:
 # ResNet-18 at 1/4 width with GroupNorm (no pretrained weights, batches of one window), 128x256
-# frames, windows of 4 frames. The FPN layout replaces Track R-CNN's C4 one here: at 96x192 conv4
-# is a 6x12 map (pedestrians, 7-15 px wide, are narrower than a cell) and C4 runs conv5 on every
-# RoI, so FPN both trains faster per step on this CPU (5.6 vs 3.7 steps/s, one thread, equal head
-# sizes; 4.1 with the larger heads below) and
-# detects better (car sMOTSA 48.6 vs -25.3 after 1000 vs 700 steps in 3.5-4 min proxy runs).
+# frames, windows of 4 frames. The FPN layout replaces Track R-CNN's C4 one: at this size conv4
+# is a map whose cells are wider than a pedestrian, and C4 runs conv5 on every RoI, so FPN both
+# trains faster per step and detects better.
 # A fixed number of optimiser steps (`trainer.max_steps`) with the cosine schedule by step: two
 # runs give the same network on any machine (for one torch thread count), and the whole demo
 # stays within about 15 minutes on 2 CPU cores.
 # `segtrack demo` then tunes the tracker's score thresholds on the train sequences (the
 # `tracker_overrides` below only serve the validation passes during training).
+# The runs that chose these values: docs/experiments.md.
 #
 #   python train.py fit --config configs/demo.yaml
 seed_everything: 0
@@ -26,7 +25,7 @@ trainer:
   num_sanity_val_steps: 0
   log_every_n_steps: 10
   gradient_clip_val: 5.0
-  enable_progress_bar: false
+  enable_progress_bar: true   # a tqdm bar on a terminal, else a line every --progress_every_n_steps (100) steps
   enable_model_summary: false
 checkpoint:
   monitor: val/sMOTSA_mean
@@ -44,9 +43,8 @@ model:
       fpn_channels: 32
       temporal: bilstm
       temporal_layers: 1
-      temporal_hidden: 8     # the ConvLSTM at P2 (32x64) was the costliest layer: 16 -> 8 channels made
-                             # steps 1.26x faster; 2,066 vs 1,626 steps in a 9-minute box, car / pedestrian
-                             # sMOTSA 68.6 / 71.4 vs 63.0 / 65.2 (one demo run each)
+      temporal_hidden: 8     # ConvLSTM channels: the one at P2 (32x64) is the costliest layer; 8 train
+                             # faster than 16 and scored higher in the same time
       temporal_weight: 0.8
       association_source: mask
       embedding_dim: 128
@@ -61,10 +59,9 @@ model:
       box_positive_fraction: 0.5
       mask_head_channels: 32
       mask_rois_per_image: 8         # of up to 32 positives per frame (<= 6 objects), spread over the
-                                     # objects: 1.33x faster steps
-      # The mask head also sees the frame's pixels (MaskDetailHead; +4% step time). Same config and
-      # 9-minute box, car / pedestrian sMOTSA 57.4 / 60.5 -> 72.9 / 72.7, MOTSP 83.1 / 79.3 -> 87.3 / 86.1:
-      # at stride 4 a 15-px-wide pedestrian covers four feature cells, the pixels give its edges.
+                                     # objects: the mask branch dominated a step
+      # The mask head also sees the frame's pixels (MaskDetailHead; +4% step time): at stride 4 a
+      # 15-px-wide pedestrian covers four feature cells, the pixels give its edges.
       mask_image_detail: true
       detections_per_img: 20
     loss_weights:
@@ -72,26 +69,23 @@ model:
       loss_rpn_box_reg: 1.0
       loss_classifier: 1.0
       loss_box_reg: 1.0
-      loss_mask: 2.0         # mask quality limits MOTSP. 1.0 -> 2.0, one run each, car / pedestrian: on the
-                             # val split MOTSP 87.6 / 84.0 -> 87.8 / 84.9, sMOTSA 70.05 / 74.81 -> 70.16 / 73.77;
-                             # on unseen sequences 400-415 sMOTSA 72.8 / 57.5 -> 75.7 / 57.3
+      loss_mask: 2.0         # mask quality limits MOTSP; 2.0 raised it at no step cost
       loss_association: 1.0
     optimizer: adam
-    lr: 3.0e-3   # demo runs, car/ped sMOTSA: 2e-3 68.6/71.4, 3e-3 70.7/72.0 and 67.5/67.8, 4e-3 61.5/66.2
-                 # (at 96x192 with the older model: 1e-3 44.9/41.2, 2e-3 49.6/43.9, 3e-3 50.2/39.9)
+    lr: 3.0e-3   # the best of 2e-3, 3e-3 and 4e-3 in full demo runs
     lr_schedule: cosine
     warmup_steps: 50
     tracker_config: tracker/default.yaml   # relative to this file
-    # Score thresholds picked on the procedural *train* sequences (never on val) with a demo
-    # checkpoint (sweep 0.5..0.99: 0.97 was best for both classes): a briefly trained network
-    # scores many false positives highly, so the thresholds sit high.
+    # Score thresholds for the validation passes, picked on the procedural *train* sequences
+    # (never on val) with a demo checkpoint: a briefly trained network scores many false
+    # positives highly, so the thresholds sit high.
     tracker_overrides:
       classes:
         car: {score_threshold: 0.97, max_embedding_distance: 1.0, keep_alive: 4}
         pedestrian: {score_threshold: 0.97, max_embedding_distance: 1.0, keep_alive: 6}
     num_val_panels: 4
     # a speed option (same arithmetic): oneDNN's CPU convolutions run channels-last (NHWC) weights
-    # and frames faster; the demo's training step 1.12x (bench/train_step.py)
+    # and frames faster (bench/train_step.py measures it)
     channels_last: true
 data:
   class_path: segtrack.training.MotsDataModule
@@ -106,12 +100,10 @@ data:
       scale_range: [1.0, 1.0]
       brightness: 0.1
       gamma: 0.1
-    # Scene variety is what the small model lacks most. On the same held-out scenes (car /
-    # pedestrian sMOTSA): 12 train sequences beat 6 by +21 / +10; 36 x 20 frames beat 24 x 30 by
-    # +4.7 / +6.5; 48 x 20 beat 36 x 20 by +4.4 / +6.6; 192 x 20 beat 48 x 20 by +2.6 / +4.3 (mean
-    # over two val splits). Each train frame is seen about twice. 128x256 (the generator's design
-    # size) rather than 96x192: +0.3 / +2.3, mask IoU +2. The last 16 sequences (788 car / 300
-    # pedestrian masks) are val; generating all 208 takes about 25 s.
+    # Scene variety is what the small model lacks most: many short sequences (192 train x 20
+    # frames; each train frame is seen about twice in the run) rather than a few long ones.
+    # 128x256 is the generator's design size. The last 16 sequences (788 car / 300 pedestrian
+    # masks) are val; generating all 208 takes about 25 s.
     generate_procedural:
       sequences: 208
       val_sequences: 16

@@ -10,6 +10,11 @@ On top of LightningCLI it adds:
 - ``--log_root`` (default ``runs/tensorboard``): TensorBoard logs in ``<log_root>/<run_name>/``
   when the config names no logger (``tensorboard --logdir runs`` also shows the demo's logs, which
   ``segtrack demo --out runs/demo`` writes to ``runs/demo/tensorboard/``).
+- Progress (unless ``trainer.enable_progress_bar: false`` or the config names a progress bar):
+  Lightning's tqdm bar on a terminal, else one line every ``--progress_every_n_steps`` steps
+  (default 100) with the step of the total, time left and ``train/loss``
+  (:mod:`segtrack.training.console`, which also drops Lightning's litlogger tip and its
+  ``_pytree`` deprecation warning).
 - Always-on callbacks: learning-rate monitor (``lr``), TensorBoard mask panels; checkpoints are
   written atomically (:class:`~segtrack.training.checkpoint.AtomicCheckpointIO`), so
   ``--ckpt_path last`` after any crash resumes from a complete file. ``last.ckpt`` always holds the
@@ -28,21 +33,25 @@ On top of LightningCLI it adds:
 from __future__ import annotations
 
 import argparse
+import importlib
 import inspect
 import os
 import re
+import sys
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
+import torch
 import yaml
 from lightning.pytorch import LightningModule, Trainer
-from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint
+from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, ProgressBar
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI, SaveConfigCallback
 from lightning.pytorch.plugins.io import CheckpointIO
 from lightning.pytorch.utilities.exceptions import MisconfigurationException
 
 from segtrack.training.callbacks import MaskPanelLogger
 from segtrack.training.checkpoint import AtomicCheckpointIO
+from segtrack.training.console import DEFAULT_LOG_EVERY_N_STEPS, progress_bar_for, silence_lightning_noise
 from segtrack.training.datamodule import MotsDataModule
 from segtrack.training.module import SegTrackModule
 from segtrack.utils.atomic import atomic_write_text
@@ -94,6 +103,7 @@ class SegTrackCLI(LightningCLI):
         kwargs.setdefault("save_config_kwargs", {"overwrite": True})
         kwargs.setdefault("seed_everything_default", 0)
         self._path_sources: dict[str, tuple[Path, str]] = {}
+        silence_lightning_noise()
         super().__init__(*args, **kwargs)
 
     def init_parser(self, **kwargs: Any) -> LightningArgumentParser:
@@ -114,8 +124,6 @@ class SegTrackCLI(LightningCLI):
         """LightningCLI re-reads a checkpoint file's hyper-parameters as the model's arguments
         (``validate --ckpt_path FILE``, ``fit --ckpt_path FILE``); ours also hold what the module
         resolved from them (``model_config``, ``tracker``, ...), which are not arguments."""
-        import torch
-
         subcommand = self.config.get("subcommand")
         ckpt_path = self.config[subcommand].get("ckpt_path") if subcommand else None
         if not ckpt_path or not Path(ckpt_path).is_file():
@@ -145,6 +153,9 @@ class SegTrackCLI(LightningCLI):
                             help="TensorBoard logs go to <log_root>/<run_name>/ when no logger is configured")
         parser.add_argument("--last_every_n_steps", type=int, default=0,
                             help="also refresh last.ckpt every N optimiser steps (mid-epoch resume); 0 = off")
+        parser.add_argument("--progress_every_n_steps", type=int, default=DEFAULT_LOG_EVERY_N_STEPS,
+                            help="when the output is not a terminal, one progress line every N optimiser steps "
+                                 "(on a terminal: a tqdm bar)")
         parser.add_lightning_class_args(ModelCheckpoint, "checkpoint")
         parser.set_defaults({
             "checkpoint.monitor": DEFAULT_MONITOR,
@@ -196,12 +207,26 @@ class SegTrackCLI(LightningCLI):
         if trainer_config.get("logger") is not False:
             extra.append(LearningRateMonitor(logging_interval="step"))
         extra.append(MaskPanelLogger())
+        if trainer_config.get("enable_progress_bar", True) is not False:
+            extra.extend(self._progress_bar(trainer_config, extra))
         plugins = trainer_config.get("plugins") or []
         plugins = list(plugins) if isinstance(plugins, (list, tuple)) else [plugins]
         if not any(isinstance(p, CheckpointIO) for p in plugins):
             plugins.append(AtomicCheckpointIO())
         trainer_config["plugins"] = plugins
         return self._instantiate_trainer(trainer_config, extra)
+
+    def _progress_bar(self, trainer_config: dict[str, Any], extra: list[Any]) -> list[ProgressBar]:
+        """The run's progress display, unless the config names one: a tqdm bar on a terminal,
+        else a line every ``--progress_every_n_steps`` steps."""
+        configured = trainer_config.get("callbacks") or []
+        configured = list(configured) if isinstance(configured, (list, tuple)) else [configured]
+        if any(isinstance(c, ProgressBar) for c in configured + extra):
+            return []
+        every = int(self._get(self.config_init, "progress_every_n_steps", default=DEFAULT_LOG_EVERY_N_STEPS))
+        if every < 1:
+            raise ValueError(f"--progress_every_n_steps: expected >= 1, got {every}")
+        return [progress_bar_for(sys.stdout, every)]
 
 
 class LastCheckpoint(ModelCheckpoint):
@@ -218,8 +243,6 @@ class LastCheckpoint(ModelCheckpoint):
 
 
 def _sys_argv() -> list[str]:
-    import sys
-
     return sys.argv[1:]
 
 
@@ -353,8 +376,6 @@ def _one_line(err: BaseException) -> str:
 
 
 def _accepted_options(class_path: str) -> list[str]:
-    import importlib
-
     module, _, name = class_path.rpartition(".")
     try:
         cls = getattr(importlib.import_module(module), name)
