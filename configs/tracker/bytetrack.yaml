@@ -1,4 +1,4 @@
-# ByteTrack's second association (named in seed 003): detections scoring between
+# ByteTrack's second association: detections scoring between
 # low_score_threshold and score_threshold start no track, but continue a track seen in the previous
 # frame that no confident detection continued, if their mask overlaps its last one by at least
 # low_score_min_iou (an object fading into an occlusion scores low). Otherwise Track R-CNN's tracker.

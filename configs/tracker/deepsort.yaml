@@ -1,4 +1,4 @@
-# DeepSORT-style (seed 003): constant-velocity Kalman filter with chi-square gating, combined
+# DeepSORT-style: constant-velocity Kalman filter with chi-square gating, combined
 # cost lambda * motion + (1 - lambda) * appearance, matching cascade by time since update,
 # tentative tracks confirmed after 3 consecutive hits. Per-class thresholds as Track R-CNN's.
 classes:

@@ -1,4 +1,4 @@
-# Improved DeepSORT (seed 003): NSA Kalman filter (measurement noise scaled by 1 - score) and
+# Improved DeepSORT: NSA Kalman filter (measurement noise scaled by 1 - score) and
 # global matching instead of the cascade.
 classes:
   car: {score_threshold: 0.85, min_mask_area: 10, max_embedding_distance: 1.0, keep_alive: 4}
