@@ -216,6 +216,11 @@ def test_kalman_equals_the_matrix_product_formulas_exactly(nsa: bool) -> None:
         one = reference.predict(mean, cov)
         assert np.array_equal(many[0][i], one[0]) and np.array_equal(many[1][i], one[1])
     measurements = xyxy_to_xyah(rng.uniform(0, 300, (5, 4)) + np.array([0, 0, 320, 320]))
+    scores = rng.uniform(0.5, 0.99, 5).astype(np.float32)
+    corrected = fast.update_many(many[0][:5], many[1][:5], measurements, scores)
+    for i in range(5):
+        one = reference.update(many[0][i], many[1][i], measurements[i], float(scores[i]))
+        assert np.array_equal(corrected[0][i], one[0]) and np.array_equal(corrected[1][i], one[1])
     batched = fast.gating_distances(np.stack([m for m, _ in states]), np.stack([c for _, c in states]), measurements)
     assert np.array_equal(batched, np.stack([reference.gating_distance(m, c, measurements) for m, c in states]))
 

@@ -155,6 +155,29 @@ class KalmanFilter:
         d = z - projected_mean
         return np.einsum("ij,ji->i", d, np.linalg.solve(s, d.T))
 
+    def update_many(
+        self, means: np.ndarray, covariances: np.ndarray, measurements: np.ndarray, scores: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`update` of ``T`` states at once (``[T, 8]``, ``[T, 8, 8]``, ``[T, 4]``, scores
+        ``[T]`` for NSA): one batched solve and batched products, which LAPACK and BLAS compute
+        matrix by matrix as :meth:`update` does, so the same numbers."""
+        means = np.asarray(means, dtype=np.float64).reshape(-1, 2 * NDIM)
+        covariances = np.asarray(covariances, dtype=np.float64).reshape(-1, 2 * NDIM, 2 * NDIM)
+        z = np.asarray(measurements, dtype=np.float64).reshape(-1, NDIM)
+        pos = self.std_weight_position * means[:, 3]
+        std = np.stack([pos, pos, self.std_weight_aspect * means[:, 2], pos], axis=1)
+        r = np.zeros((means.shape[0], NDIM, NDIM))
+        diagonal = np.arange(NDIM)
+        r[:, diagonal, diagonal] = np.square(std)
+        if self.nsa and scores is not None:
+            r = (1.0 - np.asarray(scores, dtype=np.float64).reshape(-1))[:, None, None] * r
+        s = covariances[:, :NDIM, :NDIM] + r
+        gain = np.linalg.solve(s, covariances[:, :, :NDIM].transpose(0, 2, 1)).transpose(0, 2, 1)
+        innovation = z - means[:, :NDIM]
+        new_means = means + (gain @ innovation[:, :, None])[:, :, 0]
+        new_covariances = covariances - gain @ s @ gain.transpose(0, 2, 1)
+        return new_means, new_covariances
+
     def predict_many(self, means: np.ndarray, covariances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`predict` of ``T`` states at once (``[T, 8]``, ``[T, 8, 8]``): the same element-wise
         operations on stacked arrays, so the same numbers."""

@@ -93,7 +93,9 @@ class Track:
         ema_momentum: float,
         kalman: KalmanFilter | None,
     ) -> None:
-        """Take over a matched detection; confirm after ``n_init`` consecutive hits."""
+        """Take over a matched detection; confirm after ``n_init`` consecutive hits. With
+        ``kalman=None`` the filter state is left to the caller (the tracker corrects all matched
+        tracks in one :meth:`KalmanFilter.update_many`)."""
         embedding = np.asarray(embedding, dtype=np.float32)
         if embedding_update == "ema":
             self.embedding = (ema_momentum * self.embedding + (1.0 - ema_momentum) * embedding).astype(np.float32)

@@ -64,8 +64,7 @@ class Tracker:
             dets = self._filter_detections(detections, areas, class_id, options, options.score_threshold)
             track_indices = [i for i, t in enumerate(self.tracks) if t.class_id == class_id]
             matches, unmatched_tracks, unmatched_dets = self._match(track_indices, dets, options)
-            for ti, di in matches:
-                self._update_track(self.tracks[ti], dets, di)
+            self._update_tracks(matches, dets)
             if options.low_score_threshold < options.score_threshold:
                 unmatched_tracks = self._continue_with_low_scores(detections, areas, class_id, options, unmatched_tracks)
             for ti in unmatched_tracks:
@@ -151,8 +150,7 @@ class Tracker:
             return cost
 
         matches, _, _ = min_cost_matching(cost_fn, MAX_COST, candidates, list(range(len(low))))
-        for ti, di in matches:
-            self._update_track(self.tracks[ti], low, di)
+        self._update_tracks(matches, low)
         matched = {ti for ti, _ in matches}
         return [ti for ti in unmatched_tracks if ti not in matched]
 
@@ -188,16 +186,32 @@ class Tracker:
             iou_weight=self.config.mask_iou_weight,
         )
 
-    def _update_track(self, track: Track, dets: FrameDetections, index: int) -> None:
-        track.update(
-            dets.embeddings[index],
-            dets.crops[index],
-            dets.boxes[index],
-            float(dets.scores[index]),
-            self.config.embedding_update,
-            self.config.ema_momentum,
-            self.kalman,
-        )
+    def _update_tracks(self, matches: Sequence[tuple[int, int]], dets: FrameDetections) -> None:
+        """Each matched track takes over its detection; the Kalman corrections of all of them
+        run as one :meth:`KalmanFilter.update_many` (the same numbers as one update per track)."""
+        if not matches:
+            return
+        tracks = [self.tracks[ti] for ti, _ in matches]
+        index = np.array([di for _, di in matches], dtype=np.int64)
+        for track, di in zip(tracks, index.tolist()):
+            track.update(
+                dets.embeddings[di],
+                dets.crops[di],
+                dets.boxes[di],
+                float(dets.scores[di]),
+                self.config.embedding_update,
+                self.config.ema_momentum,
+                None,
+            )
+        if self.kalman is not None:
+            means, covariances = self.kalman.update_many(
+                np.stack([t.mean for t in tracks]),
+                np.stack([t.covariance for t in tracks]),
+                xyxy_to_xyah(dets.boxes[index]),
+                dets.scores[index],
+            )
+            for track, mean, covariance in zip(tracks, means, covariances):
+                track.mean, track.covariance = mean, covariance
 
     def _start_track(self, dets: FrameDetections, index: int, class_id: int, options: ClassTrackerConfig) -> None:
         track = Track(
