@@ -38,7 +38,7 @@ tracking:                    # 3D tracker (Hungarian on 3D distance, births and 
   noise_base: 0.2            # metres: measurement spread of a 3D position ...
   noise_along_ray: 0.05      # ... plus this fraction of the range along the viewing ray
   noise_across_ray: 0.01     # ... and this fraction across it
-warnings:                    # driver warnings (rules of the behaviour-analysis chapter of seed 001)
+warnings:                    # driver warnings ("Vehicle Detection, Tracking and Behavior Analysis with Enhancing Depth Information", ch. 5)
   lane_half_width: 1.75      # metres: the ego lane is |x| < this (3.5 m lanes)
   roi_depth: 20.0            # metres: warning region of interest = ego lane up to this depth
   lead_depth: 40.0           # metres: a car in the ego lane this close is watched for deceleration
