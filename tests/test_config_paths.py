@@ -43,7 +43,8 @@ def test_train_py_runs_the_demo_config_from_another_directory(tmp_path: Path) ->
 
 
 def test_shipped_configs_name_files_that_exist_relative_to_themselves() -> None:
-    configs = sorted(p for p in (REPO / "configs").rglob("*.yaml") if "tracker" not in p.parts)
+    not_training = {"tracker", "geometry", "classic"}  # tracker, road geometry, classic tracker configs
+    configs = sorted(p for p in (REPO / "configs").rglob("*.yaml") if not not_training & set(p.relative_to(REPO / "configs").parts))
     assert len(configs) == 11
     for config in configs:
         sources = _path_sources(["fit", "--config", str(config)], Path("/nonexistent-cwd"))

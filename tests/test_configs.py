@@ -18,7 +18,9 @@ from segtrack.synth import generate_procedural
 from segtrack.training.cli import SegTrackCLI
 
 REPO = Path(__file__).resolve().parents[1]
-CONFIGS = sorted(p for p in (REPO / "configs").rglob("*.yaml") if "tracker" not in p.relative_to(REPO / "configs").parts)
+# Folders of configs that are not training configs (tracker, road geometry, classic tracker).
+NOT_TRAINING = {"tracker", "geometry", "classic"}
+CONFIGS = sorted(p for p in (REPO / "configs").rglob("*.yaml") if not NOT_TRAINING & set(p.relative_to(REPO / "configs").parts))
 STRUCTURE = ("backbone_depth", "pono_stages", "temporal", "temporal_layers", "temporal_weight", "association_source")
 
 
