@@ -95,7 +95,7 @@ PED_OBJ = {"x": 150, "y": 50, "w": 6, "h": 18, "vx": -1.0, "vy": 0.0, "colour": 
 
 def test_known_moving_blobs_give_exact_tracks(tmp_path):
     images, truth = render(40, [CAR_OBJ, PED_OBJ])
-    summary, out = run(tmp_path, images)
+    summary, out = run(tmp_path, images, n_init=2)
     ids = {tid for objs in out.values() for tid in objs}
     assert ids == {1, 2}
     assert summary["tracks"] == {"car": 1, "pedestrian": 1}
@@ -135,7 +135,7 @@ def test_sudden_light_change_does_not_flood_the_output(tmp_path):
     images, truth = render(40, [CAR_OBJ], lead=10)
     # The scene darkens to 60 % at frame 20 and stays dark (a cloud, the camera's exposure).
     images = [img if t < 20 else (img.astype(np.float32) * 0.6).astype(np.uint8) for t, img in enumerate(images)]
-    summary, out = run(tmp_path, images, bootstrap=15)
+    summary, out = run(tmp_path, images, bootstrap=15, n_init=2)
     assert {tid for objs in out.values() for tid in objs} == {1}
     assert all(len(out[f]) == 1 and iou(out[f][1][1], truth[f][0]) >= 0.85 for f in range(11, 40))
     assert set(out) == set(range(11, 40))
@@ -146,7 +146,7 @@ def test_camera_shake_does_not_flood_the_output(tmp_path):
     images, truth = render(40, [CAR_OBJ], lead=10)
     # The camera jumps 6 px right and 4 px down at frame 20 and stays there.
     images = [img if t < 20 else np.roll(img, (4, 6), axis=(0, 1)) for t, img in enumerate(images)]
-    summary, out = run(tmp_path, images, bootstrap=15)
+    summary, out = run(tmp_path, images, bootstrap=15, n_init=2)
     seq = summary["sequences"]["seq"]
     # The shifted background explains the moved frame at once: 0 frames to adapt, no restart.
     assert seq["background_realignments"] == 1 and seq["background_resets"] == 0
@@ -161,7 +161,7 @@ def test_unexplained_change_restarts_the_model_for_one_frame(tmp_path):
     # A new scene at frame 20 (the camera turned): neither a gain nor a shift explains it.
     other = render(40, [], seed=7)[0]
     images = [img if t < 20 else np.where(truth[t][0][..., None], img, other[t]) for t, img in enumerate(images)]
-    summary, out = run(tmp_path, images, bootstrap=15)
+    summary, out = run(tmp_path, images, bootstrap=15, n_init=2)
     assert summary["sequences"]["seq"]["background_resets"] == 1
     # The restart frame yields nothing; the next frames are compared against it, so at most the
     # car's newly uncovered pixels show, never the whole changed scene.

@@ -12,7 +12,7 @@ background:
   gain_compensation: true   # undo global illumination changes before the model sees the frame
   realign_fraction: 0.15    # more foreground than this share: test for camera shake (phase correlation)
   reset_fraction: 0.5       # more foreground than this share of the frame: restart from this frame
-  max_width: 400            # wider frames are modelled at this width (speed); masks return to full size
+  max_width: 384            # wider frames are modelled at this width (speed; 768-wide video: exactly half)
 blobs:
   open_size: 3              # opening kernel, modelled pixels (removes speckle)
   close_size: 5             # closing kernel, modelled pixels (fills holes)

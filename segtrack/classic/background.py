@@ -12,7 +12,8 @@ learning rate and shadow detection (shadow pixels are dropped). Around it:
   against the reference image (a robust line fit over a grid of pixels, see :meth:`_gain`),
   so drift, exposure control and a sudden global light change never reach the mixture at
   all (0 frames to adapt).
-- A frame that is still more than ``realign_fraction`` foreground is tested for camera shake:
+- A frame that is still more than ``realign_fraction`` foreground, and twice the previous
+  frame's, is tested for camera shake:
   the reference image, translated by the frame's phase-correlation shift against it, restarts
   the model if it halves the frame's foreground (0 frames to adapt). A frame still more than
   ``reset_fraction`` foreground after that (a light change that is not global), the model restarts
@@ -55,6 +56,7 @@ class BackgroundModel:
         self.realignments = 0  # restarts from the reference shifted onto a moved camera
         self.last_gain = np.array([[1.0] * 3, [0.0] * 3], np.float32)  # (gain, offset) per channel
         self.last_fraction = 0.0
+        self._previous_fraction = 0.0
         self._mog: cv2.BackgroundSubtractorMOG2 | None = None
         h, w = self.model_size
         # A fixed grid of pixels (about 2,000) for the gain estimate.
@@ -82,7 +84,8 @@ class BackgroundModel:
             for k in range(len(small)):
                 gain = self._gain(stack[k], median)
                 stack[k] = (stack[k] - gain[1]) / gain[0]
-            mad = float(np.median(np.abs(stack - median[None])))
+            # A grid of pixels is plenty for one noise level, and the median of all is slow.
+            mad = float(np.median(np.abs(stack[:, ::3, ::3] - median[None, ::3, ::3])))
             self.variance = max(_MIN_VARIANCE, (1.4826 * mad) ** 2)
             for _ in range(2):
                 median = self._refine(stack, median)
@@ -134,11 +137,16 @@ class BackgroundModel:
             gain = self._gain(small, self.reference)
             self.last_gain = gain
             if np.any(np.abs(gain[0] - 1.0) > 1e-3) or np.any(np.abs(gain[1]) > 0.5):
-                image = np.clip((small.astype(np.float32) - gain[1]) / gain[0], 0, 255).astype(np.uint8)
+                # One 256-entry table per channel: far cheaper than float arithmetic on the frame.
+                levels = np.arange(256, dtype=np.float32)[:, None]
+                table = np.clip(np.rint((levels - gain[1][None, :]) / gain[0][None, :]), 0, 255).astype(np.uint8)
+                image = cv2.LUT(small, table.reshape(256, 1, 3))
         out = self._mog.apply(image, learningRate=float(self.cfg.learning_rate))
         fg = out == 255
         self.last_fraction = float(fg.mean())
-        if self.last_fraction > self.cfg.realign_fraction:
+        previous, self._previous_fraction = self._previous_fraction, self.last_fraction
+        # Shake is sudden: only a jump in foreground is worth the test (large objects are not).
+        if self.last_fraction > self.cfg.realign_fraction and self.last_fraction > 2.0 * previous:
             # The camera moved? The background, shifted by the same amount, would explain the frame.
             aligned = self._aligned_reference(small)
             if aligned is not None:

@@ -53,32 +53,41 @@ def clean_foreground(foreground: np.ndarray, cfg: BlobConfig) -> np.ndarray:
 def extract_blobs(foreground: np.ndarray, frame_size: tuple[int, int], cfg: BlobConfig) -> list[Blob]:
     """Regions of ``foreground`` (``bool [h, w]`` at the model size) as blobs at ``frame_size`` ``(H, W)``.
 
-    Regions smaller than ``cfg.min_area`` source pixels are dropped. Blobs come in label order
-    (row-major order of each region's first pixel), so the output is deterministic.
+    Components are found at the model size; each region's crop alone is brought to the source
+    size (nearest neighbour). Regions smaller than ``cfg.min_area`` source pixels are dropped.
+    Blobs come in label order (row-major order of each region's first pixel): deterministic.
     """
     height, width = frame_size
     fg = clean_foreground(foreground, cfg)
     if not fg.any():
         return []
-    if fg.shape != (height, width):
-        fg = cv2.resize(fg, (width, height), interpolation=cv2.INTER_NEAREST)
+    fh, fw = fg.shape
+    sx, sy = width / fw, height / fh
     count, labels, stats, _ = cv2.connectedComponentsWithStats(fg, connectivity=8)
     blobs: list[Blob] = []
     for k in range(1, count):
         x, y, w, h, area = (int(v) for v in stats[k])
-        if area < cfg.min_area:
+        if area * sx * sy < cfg.min_area:
             continue
-        crop = labels[y:y + h, x:x + w] == k
+        crop = (labels[y:y + h, x:x + w] == k).astype(np.uint8)
+        if (fh, fw) != (height, width):
+            x0, y0 = int(round(x * sx)), int(round(y * sy))
+            x1, y1 = min(width, int(round((x + w) * sx))), min(height, int(round((y + h) * sy)))
+            crop = cv2.resize(crop, (x1 - x0, y1 - y0), interpolation=cv2.INTER_NEAREST)
+            x, y, w, h = x0, y0, x1 - x0, y1 - y0
+        region = crop.astype(bool)
         mask = np.zeros((height, width), bool)
-        mask[y:y + h, x:x + w] = crop
-        ys, xs = np.nonzero(crop)
+        mask[y:y + h, x:x + w] = region
+        ys, xs = np.nonzero(region)
+        if ys.size < cfg.min_area:
+            continue
         center = np.array([x + xs.mean() + 0.5, y + ys.mean() + 0.5], np.float32)
-        contours, _ = cv2.findContours(crop.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        contours, _ = cv2.findContours(crop, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         points = np.concatenate(contours).reshape(-1, 2) + np.array([x, y])
         (rcx, rcy), (rw, rh), angle = cv2.minAreaRect(points.astype(np.float32))
         rect = ((float(rcx) + 0.5, float(rcy) + 0.5), (float(rw) + 1.0, float(rh) + 1.0), float(angle))
-        box = np.array([x, y, x + w, y + h], np.float32)
-        blobs.append(Blob(mask=mask, box=box, area=area, center=center, rect=rect))
+        box = np.array([x + xs.min(), y + ys.min(), x + xs.max() + 1, y + ys.max() + 1], np.float32)
+        blobs.append(Blob(mask=mask, box=box, area=int(ys.size), center=center, rect=rect))
     return blobs
 
 

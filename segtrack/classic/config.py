@@ -41,7 +41,7 @@ class BackgroundConfig:
     gain_compensation: bool = True  # divide each frame by its per-channel gain against the background
     realign_fraction: float = 0.15  # a frame with more foreground than this is tested for camera shake
     reset_fraction: float = 0.5  # a frame with more foreground than this restarts the model from it
-    max_width: int = 400  # frames wider than this are modelled at a reduced size (speed)
+    max_width: int = 384  # frames wider than this are modelled at a reduced size (speed)
 
 
 @dataclass

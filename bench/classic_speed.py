@@ -1,0 +1,145 @@
+"""Frames per second of the classic fixed-camera tracker, stage by stage, on a real video.
+
+    python bench/classic_speed.py [--video ../shared/data/videos/car-detection.mp4] [--config YAML]
+        [--frames N] [--set section.key=value ...] [--json]
+
+Decodes the video once into memory (decoding is timed on its own), then runs background ->
+blobs -> classes -> tracker over the frames and, separately, the writers of ``segtrack track``
+(KITTI MOTS txt lines and the overlay video frame). Prints ms/frame per stage and frames/s of
+the tracker alone (wall clock, and by the process's CPU time, which stays meaningful when
+other programs share the cores) and with the writers, with the number of tracks and their lengths.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+
+from segtrack.classic import BackgroundModel, ClassicConfig, ClassicTracker, classify_blobs, extract_blobs
+from segtrack.inference.writers import MotsTxtWriter, OverlayRenderer, OverlayVideoWriter
+
+SHARED = Path(os.environ.get("SEGTRACK_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--video", default=str(SHARED / "videos" / "car-detection.mp4"))
+    parser.add_argument("--config", default=None)
+    parser.add_argument("--frames", type=int, default=None, help="at most this many frames")
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    data = (yaml.safe_load(Path(args.config).read_text()) if args.config else None) or {}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        section, _, name = key.partition(".")
+        data.setdefault(section, {})[name] = yaml.safe_load(value)
+    cfg = ClassicConfig.from_dict(data)
+    cv2.setNumThreads(1)
+
+    cap = cv2.VideoCapture(args.video)
+    if not cap.isOpened():
+        print(f"classic_speed: error: {args.video}: cannot open the video", file=sys.stderr)
+        return 2
+    frames = []
+    t0 = time.perf_counter()
+    while args.frames is None or len(frames) < args.frames:
+        ok, bgr = cap.read()
+        if not ok:
+            break
+        frames.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+    decode = time.perf_counter() - t0
+    cap.release()
+    if not frames:
+        print(f"classic_speed: error: {args.video}: no frames", file=sys.stderr)
+        return 2
+    h, w = frames[0].shape[:2]
+
+    times = {"background": 0.0, "blobs": 0.0, "tracker": 0.0}
+    background = BackgroundModel(cfg.background, (h, w))
+    t0 = time.perf_counter()
+    background.bootstrap(frames[: cfg.background.bootstrap_frames])
+    bootstrap = time.perf_counter() - t0
+    tracker = ClassicTracker(cfg.tracker)
+    cpu_start = time.process_time()
+    outputs = []
+    lengths: dict[int, int] = {}
+    for image in frames:
+        a = time.perf_counter()
+        fg = background.apply(image)
+        b = time.perf_counter()
+        blobs = extract_blobs(fg, (h, w), cfg.blobs)
+        classify_blobs(blobs, (h, w), cfg.classify)
+        c = time.perf_counter()
+        tracked = tracker.update(image, blobs)
+        d = time.perf_counter()
+        times["background"] += b - a
+        times["blobs"] += c - b
+        times["tracker"] += d - c
+        outputs.append(tracked)
+        for obj in tracked:
+            lengths[obj.track_id] = lengths.get(obj.track_id, 0) + 1
+
+    # CPU time of this process: what the stages cost when other programs share the cores.
+    cpu_tracker = time.process_time() - cpu_start
+    writers = {"txt": 0.0, "overlay": 0.0}
+    with tempfile.TemporaryDirectory() as tmp:
+        renderer = OverlayRenderer()
+        with MotsTxtWriter(Path(tmp) / "v.txt") as txt, OverlayVideoWriter(Path(tmp) / "v.mp4", 25.0, (h, w)) as video:
+            for index, (image, tracked) in enumerate(zip(frames, outputs)):
+                a = time.perf_counter()
+                txt.write_frame(index, tracked, h, w)
+                b = time.perf_counter()
+                video.write(renderer.render(image, tracked))
+                writers["txt"] += b - a
+                writers["overlay"] += time.perf_counter() - b
+
+    n = len(frames)
+    track_s = sum(times.values())
+    result = {
+        "video": str(args.video),
+        "frames": n,
+        "size": [h, w],
+        "model_size": list(background.model_size),
+        "ms_per_frame": {k: 1000 * v / n for k, v in {"decode": decode, **times, **writers}.items()},
+        "bootstrap_s": bootstrap,
+        "fps_tracker": n / track_s,
+        "fps_tracker_cpu_time": n / cpu_tracker,
+        "load_average_1min": os.getloadavg()[0],
+        "fps_tracker_decode": n / (track_s + decode),
+        "fps_with_txt": n / (track_s + decode + writers["txt"]),
+        "fps_with_txt_overlay": n / (track_s + decode + writers["txt"] + writers["overlay"]),
+        "tracks": len(lengths),
+        "track_length_median": float(np.median(list(lengths.values()))) if lengths else 0.0,
+        "tracks_over_25_frames": sum(1 for v in lengths.values() if v > 25),
+        "longest_tracks": sorted(lengths.values(), reverse=True)[:10],
+        "background_resets": background.resets,
+        "background_realignments": background.realignments,
+    }
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(f"{args.video}: {n} frames {w}x{h}, background modelled at {background.model_size[1]}x{background.model_size[0]}")
+    for key, value in result["ms_per_frame"].items():
+        print(f"  {key:<11} {value:7.2f} ms/frame")
+    print(f"  bootstrap   {bootstrap:7.2f} s once ({cfg.background.bootstrap_frames} frames)")
+    print(f"frames/s: tracker {result['fps_tracker']:.0f} ({result['fps_tracker_cpu_time']:.0f} by CPU time; "
+          f"load average {result['load_average_1min']:.1f}), + decode {result['fps_tracker_decode']:.0f}, "
+          f"+ txt {result['fps_with_txt']:.0f}, + overlay video {result['fps_with_txt_overlay']:.0f}")
+    print(f"tracks: {result['tracks']} (median length {result['track_length_median']:.0f} frames, "
+          f"{result['tracks_over_25_frames']} longer than 25; longest {result['longest_tracks']}); "
+          f"background restarts {background.resets}, realignments {background.realignments}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
