@@ -114,7 +114,8 @@ fi
 
 # 1. model speed, fp32 and (where supported) fp16
 MS=(--configs cfg1 cfg9 "${SIZE[@]:0:4}")
-[ "${GPU_CHECK_SMALL:-0}" = 1 ] && MS+=(--window 2 --reps 1 --no-export)
+[ "${GPU_CHECK_SMALL:-0}" = 1 ] && MS+=(--window 2 --reps 1 --no-export --e2e-height 64 --e2e-width 128 --e2e-window 2
+                                        --e2e-rois 4 --e2e-detections 4)
 part model_speed_fp32 120 "$PY" bench/model_speed.py --device "$DEVICE" "${MS[@]}" --json
 if "$PY" bench/model_speed.py --help 2>/dev/null | grep -q -- '--half'; then
     part model_speed_fp16 120 "$PY" bench/model_speed.py --device "$DEVICE" "${MS[@]}" --half --json

@@ -1,4 +1,4 @@
-"""Backbone layouts: Track R-CNN's C4 layout (used by all Table-3 configurations) and FPN.
+"""Backbone layouts: Track R-CNN's C4 layout (Table 3 cfg1) and FPN (cfg2-cfg9, the demo).
 
 C4: stem..layer3 (conv4, stride 16) feed the temporal module and the RPN; layer4 (conv5) runs on
 each 14x14 RoI (`Res5Head`), Mask R-CNN's "ResNet-C4" head as Track R-CNN uses it.

@@ -191,8 +191,8 @@ _PONO_ALL = [1, 2, 3, 4]
 def _table3() -> dict[str, ModelConfig]:
     base = ModelConfig()
     # The paper's family (cfg2..cfg9) uses FPN heads: a 2-fc box head on 7x7 RoIs instead of
-    # conv5 on every 14x14 RoI, which is what made Track R-CNN slow (ResNet-50's conv5 on 1,000
-    # proposals costs ~20x its whole backbone at 375x1242).
+    # conv5 on every 14x14 RoI, which is what made Track R-CNN slow (conv5 on 1,000 proposals
+    # costs about 10x a whole ResNet-50 at 375x1242, bench/stage_profile.py).
     fpn = base.replace(backbone_depth=50, layout="fpn")
     # A ConvLSTM on every FPN level (P2 is a stride-4 map) with 128 hidden channels would cost twice
     # the backbone; 32 keeps Track R-CNN's hidden/feature ratio of 1/8 (128 of C4's 1024 -> 32 of 256).
