@@ -63,7 +63,7 @@ def test_log_progress_prints_a_line_every_n_steps_and_at_the_last() -> None:
     train = [lines[0], lines[1], lines[4]]
     assert [re.search(r"^train: step (\d+)/(\d+) ", line).groups() for line in train] == [("3", "7"), ("6", "7"), ("7", "7")]
     for line in train:
-        assert re.search(r"\[\d\d:\d\d<\d\d:\d\d, +[\d.]+ steps/s\] epoch 0, train/loss=[\d.]+", line), line
+        assert re.search(r"\[\d\d:\d\d<\d\d:\d\d, [\d.]+ (steps/s|s/step)\] epoch 0, train/loss=[\d.]+", line), line
     assert lines[2] == "validation: step 6, 2 batch(es)"
     assert re.fullmatch(r"validation: step 6 done in 00:\d\d, val/score=42", lines[3]), lines[3]
     # after a validation the train lines also show its numbers (as Lightning's bar does)

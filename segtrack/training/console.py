@@ -132,9 +132,11 @@ class LogProgressBar(ProgressBar):
         elapsed = time.monotonic() - self._started
         done = step - self._first_step
         rate = done / elapsed if elapsed > 0 and done > 0 else None
-        meter = tqdm.format_meter(step, self._total, elapsed, rate=rate, unit=" steps",
-                                  bar_format="step {n_fmt}/{total_fmt} [{elapsed}<{remaining}, {rate_fmt}]")
-        self.print(f"train: {meter} epoch {trainer.current_epoch}{self._metrics(trainer, pl_module)}")
+        # without a known total (only max_time ends the run) there is no time left to give
+        layout = "step {n_fmt}/{total_fmt} [{elapsed}<{remaining}" if self._total else "step {n_fmt} [{elapsed}"
+        meter = tqdm.format_meter(step, self._total, elapsed, rate=rate, bar_format=layout)
+        speed = "?" if rate is None else (f"{rate:.2f} steps/s" if rate >= 1 else f"{1 / rate:.2f} s/step")
+        self.print(f"train: {meter}, {speed}] epoch {trainer.current_epoch}{self._metrics(trainer, pl_module)}")
 
     # ------------------------------------------------------------------ validation
     def on_validation_start(self, trainer: Trainer, pl_module: LightningModule) -> None:
