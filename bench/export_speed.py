@@ -155,8 +155,9 @@ def end_to_end_fps(
     video: Path | None = DEFAULT_VIDEO,
 ) -> dict[str, Any]:
     """Frames per second of the standalone runner at each size (``{"full": fps, "half": fps}`` by default)."""
-    from segtrack.deploy import export_network, load_exported
+    from segtrack.deploy import ExportOptions, export_network, load_exported
     from segtrack.deploy.run_exported import run_module
+    from segtrack.inference import OutputOptions, StreamOptions
     from segtrack.inference import plan_windows
 
     sizes = sizes or {"full": KITTI_SIZE, "half": HALF_SIZE}
@@ -167,8 +168,8 @@ def end_to_end_fps(
         for name, (h, w) in sizes.items():
             folder = Path(tmp) / name
             model = folder / "model.pt"
-            export_network(net, cfg, model, window=window, height=h, width=w, half=half, device=device,
-                           tracker_config=TRACK_EVERYTHING, verify=False)
+            export_network(net, cfg, model, ExportOptions(window=window, height=h, width=w, half=half, device=device,
+                                                          verify=False), TRACK_EVERYTHING)
             source = write_source_video(folder / "clip.avi", (h, w), frames, video)
             module, meta = load_exported(model, device=device)
             # Warm-up outside the timing: every window shape the run will see, twice.
@@ -177,7 +178,8 @@ def end_to_end_fps(
                 for length, keep in sorted({(p.length, p.keep) for p in plans}):
                     for _ in range(2):
                         module(torch.zeros(length, 3, h, w, dtype=torch.uint8, device=device), [], keep)
-            summary = run_module(module, meta, str(source), str(folder / "out"), device=device, progress=False)
+            summary = run_module(module, meta, str(source), OutputOptions(folder / "out"), StreamOptions(device=device),
+                                 progress=False)
             fps[name] = float(summary["fps"])
             seq = summary["sequences"]["clip"]
             details[name] = {"size": [h, w], "frames": summary["frames"], "fps": fps[name],

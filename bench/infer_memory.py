@@ -90,8 +90,9 @@ def child(args: argparse.Namespace) -> None:
 
     torch.set_num_threads(args.threads)
     import segtrack.inference.runner as runner
-    from segtrack.inference import track_source
-    from segtrack.training.checkpoint import load_network
+    from segtrack.inference import OutputOptions, StreamOptions, track_source
+    from segtrack.pipeline import LoadedNetwork
+    from segtrack.models.checkpoint import load_network
 
     if args.heap_policy == "glibc":
         # The comparison run: glibc's own dynamic mmap threshold, as before the policy existed.
@@ -102,8 +103,8 @@ def child(args: argparse.Namespace) -> None:
         load_network(args.checkpoint)
     else:
         summary = track_source(
-            args.checkpoint, args.video, args.out, tracker_config=TRACK_EVERYTHING, window=args.window,
-            max_frames=args.child_frames, progress=False,
+            LoadedNetwork(*load_network(args.checkpoint)), args.video, OutputOptions(args.out),
+            StreamOptions(window=args.window), TRACK_EVERYTHING, max_frames=args.child_frames, progress=False,
         )
         seq = next(iter(summary["sequences"].values()))
         result.update(frames_done=summary["frames"], fps=seq["fps"], network_fps=seq["network_fps"],

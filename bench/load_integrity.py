@@ -47,7 +47,7 @@ def network_config(size: str) -> Any:
 
 
 def write_files(size: str, folder: Path) -> tuple[Path, Path]:
-    from segtrack.deploy import export_network
+    from segtrack.deploy import ExportOptions, export_network
     from segtrack.models import build_model
     from segtrack.training.checkpoint import MODEL_CONFIG_KEY, NET_PREFIX
 
@@ -67,7 +67,7 @@ def write_files(size: str, folder: Path) -> tuple[Path, Path]:
     torch.save({"state_dict": state, "optimizer_states": optimizer_states, "epoch": 1, "global_step": 10,
                 "hyper_parameters": {MODEL_CONFIG_KEY: cfg.to_dict()}}, ckpt)
     model = folder / f"{size}.pt"
-    export_network(net, cfg, model, window=2, verify=False)
+    export_network(net, cfg, model, ExportOptions(window=2, verify=False))
     return ckpt, model
 
 

@@ -1,7 +1,10 @@
 """The ``segtrack`` command: one sub-command per module under ``segtrack/commands/``.
 
 Each command module defines ``add_arguments(parser)`` and ``run(args) -> int``. Modules are
-imported only when their command runs, so ``segtrack stats`` never imports torch.
+imported only when their command runs, so ``segtrack stats`` never imports torch; and a command
+module imports torch, Lightning and the other heavy layers inside ``run()`` (a comment at its
+imports says which), so that ``segtrack <command> --help`` answers at once. Those are the only
+imports inside functions.
 """
 
 from __future__ import annotations
@@ -10,6 +13,7 @@ import argparse
 import importlib
 import sys
 
+from segtrack import __version__
 from segtrack.utils.signals import SIGTERM_EXIT_STATUS, Terminated, terminate_as_interrupt
 
 # name -> (module under segtrack.commands, one-line help)
@@ -31,8 +35,6 @@ class CommandError(Exception):
 
 def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="segtrack", description=__doc__.splitlines()[0])
-    from segtrack import __version__
-
     parser.add_argument("--version", action="version", version=f"segtrack {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True

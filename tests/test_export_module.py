@@ -15,7 +15,7 @@ import pytest
 import torch
 
 from segtrack.cli import main
-from segtrack.deploy import ExportFormatError, export_checkpoint, load_exported, read_metadata
+from segtrack.deploy import ExportFormatError, ExportOptions, export_checkpoint, load_exported, read_metadata
 from segtrack.deploy.load import quiet_jit_deprecation
 from segtrack.inference import plan_windows
 from segtrack.tracking import TrackerConfig
@@ -82,7 +82,7 @@ def frames_uint8(n: int = NUM_FRAMES) -> torch.Tensor:
 def exported(tmp_path_factory: pytest.TempPathFactory) -> dict:
     folder = tmp_path_factory.mktemp("export")
     ckpt = save_checkpoint(folder / "tiny.ckpt", tiny_config())
-    report = export_checkpoint(ckpt, folder / "model.pt", window=T)
+    report = export_checkpoint(ckpt, folder / "model.pt", ExportOptions(window=T))
     return {"ckpt": ckpt, "model": folder / "model.pt", "report": report}
 
 
@@ -216,7 +216,7 @@ def test_metadata_inside_the_file(exported: dict) -> None:
 
 def test_tracker_defaults_without_checkpoint_tracker(tmp_path: Path) -> None:
     ckpt = save_checkpoint(tmp_path / "plain.ckpt", tiny_config(temporal="none"), tracker=None)
-    report = export_checkpoint(ckpt, tmp_path / "m.pt", window=3, verify=False)
+    report = export_checkpoint(ckpt, tmp_path / "m.pt", ExportOptions(window=3, verify=False))
     meta = read_metadata(tmp_path / "m.pt")
     assert report["verify"] is None
     assert meta["tracker"] == TrackerConfig().to_dict()
@@ -225,7 +225,7 @@ def test_tracker_defaults_without_checkpoint_tracker(tmp_path: Path) -> None:
 
 
 def test_half_export_builds_and_loads(exported: dict, tmp_path: Path) -> None:
-    report = export_checkpoint(exported["ckpt"], tmp_path / "half.pt", window=T, half=True)
+    report = export_checkpoint(exported["ckpt"], tmp_path / "half.pt", ExportOptions(window=T, half=True))
     assert report["verify"]["ran"] is False  # CPU: torchvision's nms has no float16 kernel
     module, meta = load_exported(tmp_path / "half.pt")
     assert meta["dtype"] == "float16"

@@ -14,9 +14,10 @@ import pytest
 
 from segtrack.cli import main
 from segtrack.data import read_mots_txt
-from segtrack.deploy import export_checkpoint
+from segtrack.deploy import ExportOptions, export_checkpoint
 from segtrack.deploy.run_exported import main as runner_main
 from segtrack.deploy.run_exported import run_exported
+from segtrack.inference import OutputOptions
 
 from test_export_module import save_checkpoint, tiny_config
 
@@ -44,7 +45,7 @@ def setup(tmp_path_factory: pytest.TempPathFactory) -> dict:
     # min/max size: the network runs at 48x72 on the 60x90 video, so the resize path is exercised.
     ckpt = save_checkpoint(folder / "tiny.ckpt", tiny_config(min_size=48, max_size=96))
     model = folder / "model.pt"
-    export_checkpoint(ckpt, model, window=4)
+    export_checkpoint(ckpt, model, ExportOptions(window=4))
     return {"ckpt": ckpt, "model": model, "video": write_video(folder / "clip.avi")}
 
 
@@ -95,9 +96,9 @@ def test_runner_matches_infer_py_without_model_code(setup: dict, tmp_path: Path)
 def test_runner_with_fixed_size_and_centred_band(tmp_path: Path, setup: dict) -> None:
     """conv3d: keep = T - 2 and a centred band (offset 1); fixed export size = infer.py --input-size."""
     ckpt = save_checkpoint(tmp_path / "c3d.ckpt", tiny_config(temporal="conv3d", temporal_layers=1))
-    export_checkpoint(ckpt, tmp_path / "c3d.pt", window=4, height=40, width=64, verify=False)
-    summary = run_exported(str(tmp_path / "c3d.pt"), str(setup["video"]), str(tmp_path / "runner"),
-                           write_video=False, progress=False)
+    export_checkpoint(ckpt, tmp_path / "c3d.pt", ExportOptions(window=4, height=40, width=64, verify=False))
+    summary = run_exported(str(tmp_path / "c3d.pt"), str(setup["video"]), OutputOptions(tmp_path / "runner", video=False),
+                           progress=False)
     assert (summary["keep"], summary["offset"]) == (2, 1)
     assert summary["sequences"]["clip"]["input_size"] == [40, 64]
     runner = (tmp_path / "runner" / "clip.txt").read_text()
@@ -117,7 +118,7 @@ def test_runner_errors(setup: dict, tmp_path: Path, capsys: pytest.CaptureFixtur
     assert runner_main(["--model", str(missing), "--source", str(setup["video"]), "--out", str(tmp_path / "c")]) == 2
     assert f"{missing}: exported model not found" in capsys.readouterr().err
     half = tmp_path / "half.pt"
-    export_checkpoint(setup["ckpt"], half, window=4, half=True, verify=False)
+    export_checkpoint(setup["ckpt"], half, ExportOptions(window=4, half=True, verify=False))
     assert runner_main(["--model", str(half), "--source", str(setup["video"]), "--out", str(tmp_path / "d")]) == 2
     assert "float16 (--half) export runs on CUDA only" in capsys.readouterr().err
     assert not any((tmp_path / name).exists() for name in ("a", "c", "d"))
@@ -125,8 +126,8 @@ def test_runner_errors(setup: dict, tmp_path: Path, capsys: pytest.CaptureFixtur
 
 def test_runner_matches_infer_py_on_the_real_video(setup: dict, car_video: Path, tmp_path: Path) -> None:
     """20 frames of the real 768x432 video: the network runs at 48x85, outputs at the source size."""
-    summary = run_exported(str(setup["model"]), str(car_video), str(tmp_path / "runner"), max_frames=20,
-                           write_video=False, progress=False)
+    summary = run_exported(str(setup["model"]), str(car_video), OutputOptions(tmp_path / "runner", video=False),
+                           max_frames=20, progress=False)
     assert summary["frames"] == 20 and summary["sequences"]["car-detection"]["input_size"] == [48, 85]
     runner = (tmp_path / "runner" / "car-detection.txt").read_text()
     rc = main(["track", "--checkpoint", str(setup["ckpt"]), "--source", str(car_video), "--out", str(tmp_path / "infer"),

@@ -13,7 +13,8 @@ import torch
 from segtrack.cli import main
 from segtrack.data import read_mots_txt
 from segtrack.data.png_format import read_instance_png
-from segtrack.inference import default_keep, inference_size, track_source
+from segtrack.inference import OutputOptions, default_keep, inference_size, track_source
+from segtrack.pipeline import LoadedNetwork, StreamOptions
 from segtrack.tracking import TrackerConfig
 from video_helpers import corrupt_mjpeg_frames
 
@@ -128,8 +129,8 @@ def test_fake_network_on_image_folder(tmp_path: Path) -> None:
     net = BrightBlobNet()
     out = tmp_path / "out"
     summary = track_source(
-        net, seq, out, tracker_config=LOW_TRACKER, window=4, keep=2, model_config=FakeConfig(min_size=30, max_size=60),
-        write_png=True, trajectories=True, progress=False,
+        LoadedNetwork(net, FakeConfig(min_size=30, max_size=60)), seq, OutputOptions(out, png=True, trajectories=True),
+        StreamOptions(window=4, keep=2), LOW_TRACKER, progress=False,
     )
     # windows of 4 frames at half resolution, each receiving the state after `keep` frames
     assert [c[0] for c in net.calls[:-1]] == [(4, 3, 30, 45)] * 9
@@ -157,8 +158,8 @@ def test_corrupt_frame_in_video_is_skipped_and_indices_kept(tmp_path: Path, caps
     video = write_square_video(tmp_path / "clip.avi", 12)
     corrupt_mjpeg_frames(video, [5])
     summary = track_source(
-        BrightBlobNet(), video, tmp_path / "out", tracker_config=LOW_TRACKER, window=3, keep=3,
-        model_config=FakeConfig(), write_video=True, progress=False,
+        LoadedNetwork(BrightBlobNet(), FakeConfig()), video, OutputOptions(tmp_path / "out"), StreamOptions(window=3, keep=3),
+        LOW_TRACKER, progress=False,
     )
     err = capsys.readouterr().err
     assert "frame 5 skipped" in err and "clip.avi" in err
@@ -180,8 +181,8 @@ def test_dataset_root_with_seqmap(tmp_path: Path) -> None:
     seqmap = tmp_path / "val.seqmap"
     seqmap.write_text("0000 empty 000002 000006\n0001 empty 000000 000005\n")
     summary = track_source(
-        BrightBlobNet(), root, tmp_path / "out", tracker_config=LOW_TRACKER, seqmap=seqmap, window=4,
-        model_config=FakeConfig(temporal="none"), write_video=False, progress=False,
+        LoadedNetwork(BrightBlobNet(), FakeConfig(temporal="none")), root, OutputOptions(tmp_path / "out", video=False),
+        StreamOptions(window=4), LOW_TRACKER, seqmap=seqmap, progress=False,
     )
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
         ".segtrack-output", "0000.txt", "0001.txt", "run.seqmap", "summary.json"
@@ -197,13 +198,14 @@ def test_dataset_root_with_seqmap(tmp_path: Path) -> None:
 def test_existing_output_refused_unless_overwrite(tmp_path: Path) -> None:
     seq = write_square_folder(tmp_path / "seq", range(3))
     out = tmp_path / "out"
-    kwargs = dict(tracker_config=LOW_TRACKER, model_config=FakeConfig(), write_video=False, progress=False)
-    track_source(BrightBlobNet(), seq, out, **kwargs)
+    net = LoadedNetwork(BrightBlobNet(), FakeConfig())
+    kwargs = dict(tracker_config=LOW_TRACKER, progress=False)
+    track_source(net, seq, OutputOptions(out, video=False), **kwargs)
     (out / "keep.txt").write_text("old")
     with pytest.raises(FileExistsError, match="--overwrite"):
-        track_source(BrightBlobNet(), seq, out, **kwargs)
+        track_source(net, seq, OutputOptions(out, video=False), **kwargs)
     assert (out / "keep.txt").read_text() == "old"
-    track_source(BrightBlobNet(), seq, out, overwrite=True, **kwargs)
+    track_source(net, seq, OutputOptions(out, video=False, overwrite=True), **kwargs)
     assert sorted(p.name for p in out.iterdir()) == [".segtrack-output", "run.seqmap", "seq.txt", "summary.json"]
 
 
@@ -212,18 +214,19 @@ def test_overwrite_never_replaces_the_source_or_a_users_folder(tmp_path: Path) -
     frames = write_square_folder(tmp_path / "d" / "frames", range(3))
     (tmp_path / "d" / "notes.txt").write_text("mine")
     before = sorted(p.name for p in frames.iterdir())
-    kwargs = dict(tracker_config=LOW_TRACKER, model_config=FakeConfig(), write_video=False, progress=False, overwrite=True)
+    net = LoadedNetwork(BrightBlobNet(), FakeConfig())
+    kwargs = dict(tracker_config=LOW_TRACKER, progress=False)
     for out, relation in ((tmp_path / "d", "contains"), (frames, "is"), (frames / "out", "lies inside")):
         with pytest.raises(ValueError, match=f"{relation} the input"):
-            track_source(BrightBlobNet(), frames, out, **kwargs)
+            track_source(net, frames, OutputOptions(out, video=False, overwrite=True), **kwargs)
     users = tmp_path / "users_folder"
     users.mkdir()
     (users / "thesis.tex").write_text("x")
     with pytest.raises(ValueError, match="segtrack did not write"):
-        track_source(BrightBlobNet(), frames, users, **kwargs)
+        track_source(net, frames, OutputOptions(users, video=False, overwrite=True), **kwargs)
     (tmp_path / "plain.txt").write_text("x")
     with pytest.raises(ValueError, match="is a file"):
-        track_source(BrightBlobNet(), frames, tmp_path / "plain.txt", **kwargs)
+        track_source(net, frames, OutputOptions(tmp_path / "plain.txt", video=False, overwrite=True), **kwargs)
     assert sorted(p.name for p in frames.iterdir()) == before
     assert (tmp_path / "d" / "notes.txt").read_text() == "mine" and (users / "thesis.tex").read_text() == "x"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d", "plain.txt", "users_folder"]
@@ -235,14 +238,16 @@ def test_failure_mid_run_leaves_nothing(tmp_path: Path) -> None:
     (root / "image_02" / "0001").mkdir(parents=True)
     (root / "image_02" / "0001" / "000000.png").write_bytes(b"broken")  # no readable frame at all
     with pytest.raises(ValueError, match="no readable frames"):
-        track_source(BrightBlobNet(), root, tmp_path / "out", tracker_config=LOW_TRACKER, model_config=FakeConfig(), progress=False)
+        track_source(LoadedNetwork(BrightBlobNet(), FakeConfig()), root, OutputOptions(tmp_path / "out"), tracker_config=LOW_TRACKER,
+                     progress=False)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]
 
 
 def test_half_needs_cuda(tmp_path: Path) -> None:
     seq = write_square_folder(tmp_path / "seq", range(2))
     with pytest.raises(ValueError, match="--half needs a CUDA device"):
-        track_source(BrightBlobNet(), seq, tmp_path / "out", model_config=FakeConfig(), half=True, progress=False)
+        track_source(LoadedNetwork(BrightBlobNet(), FakeConfig()), seq, OutputOptions(tmp_path / "out"), StreamOptions(half=True),
+                     progress=False)
 
 
 # ---------------------------------------------------------------- a real (tiny, untrained) network

@@ -12,6 +12,7 @@ import torch
 from segtrack.cli import main
 from segtrack.data import CAR, MotsObject, encode_mask, write_mots_txt
 from segtrack.inference.tune import collect_detections, tune_tracker
+from segtrack.pipeline import LoadedNetwork, StreamOptions
 from segtrack.synth import generate_procedural
 from segtrack.tracking import TrackerConfig
 from test_inference_runner import LOW_TRACKER, FakeConfig, save_checkpoint, square_mask, tiny_config, write_square_folder
@@ -73,7 +74,7 @@ def test_tuning_picks_the_overlap_priority_that_matches_the_occlusion(tmp_path: 
     (root / "instances_txt").mkdir(parents=True)
     write_mots_txt(root / "instances_txt" / "0000.txt",
                    [MotsObject(f, 1000 + k, CAR, H, W, encode_mask(m)) for f in range(5) for k, m in ((1, far), (2, near))])
-    collector, _ = collect_detections(OccludedPairNet(), root, window=5, model_config=FakeConfig(temporal="none"))
+    collector = collect_detections(LoadedNetwork(OccludedPairNet(), FakeConfig(temporal="none")), root, stream=StreamOptions(window=5))
     base = TrackerConfig.from_dict(LOW_TRACKER)
     result = tune_tracker(collector, root, base, thresholds=[], distances=[], overlap_priorities=["score", "nearest"])
     trials = {t["value"]: t for t in result.trials if t["option"] == "overlap_priority"}
@@ -97,8 +98,8 @@ def write_labelled_squares(root: Path, sequences: dict[str, int]) -> Path:
 
 def test_tuning_drops_the_false_positives_and_keeps_the_track_together(tmp_path: Path) -> None:
     root = write_labelled_squares(tmp_path / "ds", {"0000": 10, "0001": 8})
-    collector, meta = collect_detections(SquareWithClutterNet(), root, window=4, model_config=FakeConfig(temporal="none"))
-    assert meta is None and len(collector) == 18
+    collector = collect_detections(LoadedNetwork(SquareWithClutterNet(), FakeConfig(temporal="none")), root, stream=StreamOptions(window=4))
+    assert len(collector) == 18
     base = TrackerConfig.from_dict(LOW_TRACKER)  # threshold 0: the clutter becomes a false track
     base.classes[CAR].max_embedding_distance = 0.1  # below the 0.3 drift: a new id every frame
     result = tune_tracker(collector, root, base, thresholds=[0.3, 0.75, 0.95], distances=[0.1, 1.0])
@@ -129,7 +130,7 @@ class FadingSquareNet(SquareWithClutterNet):
 
 def test_tuning_turns_on_the_second_association_when_it_recovers_a_fading_track(tmp_path: Path) -> None:
     root = write_labelled_squares(tmp_path / "ds", {"0000": 10})
-    collector, _ = collect_detections(FadingSquareNet(), root, window=5, model_config=FakeConfig(temporal="none"))
+    collector = collect_detections(LoadedNetwork(FadingSquareNet(), FakeConfig(temporal="none")), root, stream=StreamOptions(window=5))
     base = TrackerConfig.from_dict(LOW_TRACKER)
     base.classes[CAR].score_threshold = 0.75  # keeps the confident square, drops the clutter
     result = tune_tracker(collector, root, base, thresholds=[], distances=[], low_thresholds=[0.4, 0.55, 0.8])
@@ -146,7 +147,7 @@ def test_tuning_turns_on_the_second_association_when_it_recovers_a_fading_track(
 
 def test_bad_candidates_are_refused(tmp_path: Path) -> None:
     root = write_labelled_squares(tmp_path / "ds", {"0000": 4})
-    collector, _ = collect_detections(SquareWithClutterNet(), root, window=4, model_config=FakeConfig(temporal="none"))
+    collector = collect_detections(LoadedNetwork(SquareWithClutterNet(), FakeConfig(temporal="none")), root, stream=StreamOptions(window=4))
     with pytest.raises(ValueError, match="thresholds must be numbers in"):
         tune_tracker(collector, root, TrackerConfig(), thresholds=[1.5])
     with pytest.raises(ValueError, match="distances"):

@@ -1,8 +1,7 @@
-"""Writers (txt, PNG, overlay video) and the progress display."""
+"""Writers (txt, PNG, overlay video)."""
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 import cv2
@@ -10,7 +9,6 @@ import numpy as np
 import pytest
 
 from segtrack.data import read_mots_txt
-from segtrack.inference.progress import Progress, format_duration
 from segtrack.inference.writers import (
     MotsTxtWriter,
     OverlayRenderer,
@@ -112,22 +110,3 @@ def test_write_overlay_video_length_mismatch_leaves_nothing(tmp_path: Path) -> N
     with pytest.raises(ValueError, match="no frames"):
         write_overlay_video([], [], tmp_path / "v.mp4", fps=5.0)
     assert list(tmp_path.iterdir()) == []
-
-
-def test_progress_reports_frames_fps_and_eta() -> None:
-    stream = io.StringIO()
-    bar = Progress("0000", total=10, stream=stream, log_interval=0.0)
-    for _ in range(4):
-        bar.update()
-    bar.message("warning: frame 2 skipped")
-    bar.close()
-    lines = stream.getvalue().splitlines()
-    assert lines[0].startswith("0000: 1/10 frames")
-    assert "warning: frame 2 skipped" in lines
-    assert lines[-1].startswith("0000: 4/10 frames  40.0%") and "fps" in lines[-1] and "ETA 0:" in lines[-1]
-    assert format_duration(3725) == "1:02:05" and format_duration(float("nan")) == "--:--:--"
-    quiet = io.StringIO()
-    silent = Progress("x", total=None, stream=quiet, enabled=False)
-    silent.update(3)
-    silent.close()
-    assert quiet.getvalue() == "" and silent.done == 3 and "3/? frames" in silent.text()

@@ -217,7 +217,7 @@ def test_minimum_follows_the_network() -> None:
 
 
 def test_export_verification_fails_where_the_network_cannot_detect(tiny_ckpt: Path, tmp_path: Path) -> None:
-    from segtrack.deploy.export import ExportError, export_network
+    from segtrack.deploy.export import ExportError, ExportOptions, export_network
     from segtrack.models import build_model
 
     from test_export_module import tiny_config
@@ -225,5 +225,5 @@ def test_export_verification_fails_where_the_network_cannot_detect(tiny_ckpt: Pa
     # An any-size export whose resize rule shrinks the 96x320 test frames to 8x27.
     cfg = tiny_config(min_size=8, max_size=27)
     with pytest.raises(ExportError, match=r"cannot detect at the 8x27 test size \(needs 16x16"):
-        export_network(build_model(cfg).eval(), cfg, tmp_path / "m.pt", window=2)
+        export_network(build_model(cfg).eval(), cfg, tmp_path / "m.pt", ExportOptions(window=2))
     assert not (tmp_path / "m.pt").exists()

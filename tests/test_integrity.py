@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from segtrack.cli import main
-from segtrack.deploy import ExportFormatError, export_checkpoint, export_network, load_exported
+from segtrack.deploy import ExportFormatError, ExportOptions, export_checkpoint, export_network, load_exported
 from segtrack.deploy.run_exported import main as runner_main
 from segtrack.training.checkpoint import load_network
 from segtrack.utils.integrity import IntegrityError, check_finite
@@ -28,7 +28,7 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> dict:
     folder = tmp_path_factory.mktemp("integrity")
     ckpt = save_checkpoint(folder / "last.ckpt", tiny_config())
     model = folder / "model.pt"
-    export_checkpoint(ckpt, model, window=4, verify=False)
+    export_checkpoint(ckpt, model, ExportOptions(window=4, verify=False))
     return {"ckpt": ckpt, "model": model}
 
 
@@ -111,7 +111,7 @@ def test_inf_weight_in_export_names_the_key(files: dict, tmp_path: Path) -> None
     name, param = next((n, p) for n, p in net.named_parameters() if p.numel() > 10)
     with torch.no_grad():
         param.view(-1)[3] = float("inf")
-    export_network(net, cfg, tmp_path / "inf.pt", window=4, verify=False)
+    export_network(net, cfg, tmp_path / "inf.pt", ExportOptions(window=4, verify=False))
     with pytest.raises(ExportFormatError) as info:
         load_exported(tmp_path / "inf.pt")
     # The scripted wrapper holds the network as its `net` attribute.

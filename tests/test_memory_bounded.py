@@ -72,11 +72,12 @@ def test_track_source_sets_the_policy_for_its_run(tmp_path: Path) -> None:
     # A few frames through the real runner (fake network) leave the fixed threshold in force.
     setup = f"""
 from pathlib import Path
-from segtrack.inference import track_source
+from segtrack.inference import OutputOptions, track_source
+from segtrack.pipeline import LoadedNetwork, StreamOptions
 from test_inference_runner import BrightBlobNet, FakeConfig, LOW_TRACKER, write_square_video
 video = write_square_video(Path({str(tmp_path)!r}) / "clip.avi", 6)
-track_source(BrightBlobNet(), video, Path({str(tmp_path)!r}) / "out", tracker_config=LOW_TRACKER, window=3, keep=3,
-             model_config=FakeConfig(), write_video=True, progress=False)
+track_source(LoadedNetwork(BrightBlobNet(), FakeConfig()), video, OutputOptions(Path({str(tmp_path)!r}) / "out"),
+             StreamOptions(window=3, keep=3), LOW_TRACKER, progress=False)
 """
     assert mapped(setup) >= 20 << 20
     assert (tmp_path / "out" / "clip.txt").is_file()

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from segtrack.cli import main
-from segtrack.deploy import export_checkpoint
+from segtrack.deploy import ExportOptions, export_checkpoint
 from segtrack.deploy.run_exported import main as run_exported_main
 from segtrack.inference.sources import EarlyEnd, VideoSource
 from test_export_module import save_checkpoint, tiny_config
@@ -31,7 +31,7 @@ def setup(tmp_path_factory: pytest.TempPathFactory, car_video: Path) -> dict:
     cut.write_bytes(data[: int(len(data) * 0.3)])
     ckpt = save_checkpoint(folder / "tiny.ckpt", tiny_config(min_size=48, max_size=96))
     model = folder / "model.pt"
-    export_checkpoint(ckpt, model, window=4)
+    export_checkpoint(ckpt, model, ExportOptions(window=4))
     return {"video": cut, "ckpt": ckpt, "model": model}
 
 

@@ -13,7 +13,8 @@ import torch
 
 from segtrack.cli import main
 from segtrack.models.checkpoint import load_network
-from segtrack.pipeline import STREAMING_KEY, flatten_metrics
+from segtrack.inference import OutputOptions, track_source
+from segtrack.pipeline import STREAMING_KEY, LoadedNetwork, StreamOptions, flatten_metrics
 from segtrack.synth import generate_procedural
 from segtrack.training.cli import SegTrackCLI
 
@@ -80,11 +81,11 @@ def test_checkpoint_records_the_training_window_and_track_uses_it(trained, tmp_p
     _, cfg, meta = load_network(ckpt)
     assert meta["hyper_parameters"][STREAMING_KEY] == {"window": 4, "keep": 2, "offset": 0, "mask_threshold": 0.5,
                                                       "keep_rule": "temporal"}
-    from segtrack.inference import track_source
-
-    summary = track_source(ckpt, root / "image_02" / "0002", tmp_path / "default", write_video=False, progress=False)
+    network = LoadedNetwork(*load_network(ckpt))
+    summary = track_source(network, root / "image_02" / "0002", OutputOptions(tmp_path / "default", video=False), progress=False)
     assert (summary["window"], summary["keep"], summary["offset"]) == (4, 2, 0)
     assert json.loads((tmp_path / "default" / "summary.json").read_text())["window"] == 4
     # An explicit window still wins, with keep recomputed for it by the temporal rule.
-    summary = track_source(ckpt, root / "image_02" / "0002", tmp_path / "w6", window=6, write_video=False, progress=False)
+    summary = track_source(network, root / "image_02" / "0002", OutputOptions(tmp_path / "w6", video=False), StreamOptions(window=6),
+                           progress=False)
     assert (summary["window"], summary["keep"]) == (6, 3)

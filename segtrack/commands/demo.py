@@ -28,14 +28,21 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
 from segtrack.cli import CommandError
+from segtrack.data import read_seqmap, write_seqmap
 from segtrack.utils.argtypes import positive_int
+from segtrack.utils.atomic import atomic_directory, atomic_write_text
+
+# Lazy: training, tuning, tracking and the metrics (torch, Lightning, scipy, OpenCV) are imported
+# inside the functions that run them, so that `segtrack demo --help` stays quick (see segtrack/cli.py).
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_CONFIG = REPO_ROOT / "configs" / "demo.yaml"
@@ -74,8 +81,6 @@ DEMO_TUNE_SEQUENCES = 32
 
 def _tune_subset(train_seqmap: Path, out: Path, count: int) -> Path:
     """The first ``count`` entries of ``train_seqmap``, written to ``out`` (all of them if fewer)."""
-    from segtrack.data import read_seqmap, write_seqmap
-
     entries = read_seqmap(train_seqmap)
     write_seqmap(out, entries[:count])
     return out
@@ -105,8 +110,6 @@ def auto_threads(cores: int | None = None, busy_cores: float | None = None) -> i
     on this 2-core machine under load), so a machine whose other processes keep a quarter of a
     core or more busy (:func:`busy_cores_now`) gets 1.
     """
-    import os
-
     if cores is None:
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     if busy_cores is None:
@@ -122,8 +125,6 @@ def busy_cores_now(seconds: float = 0.5) -> float:
     The load average would still count a ``pip install`` that just finished; this looks at the
     present. Without ``/proc/stat`` (not Linux) the 1-minute load average is used.
     """
-    import os
-    import time
 
     def sample() -> tuple[int, int] | None:
         try:
@@ -147,8 +148,6 @@ def busy_cores_now(seconds: float = 0.5) -> float:
 
 
 def _train(config: Path, tmp: Path, extra: list[str]) -> Any:
-    import warnings
-
     from segtrack.training.cli import SegTrackCLI
 
     # LightningCLI warns when args= is given while sys.argv holds the demo's own arguments.
@@ -182,11 +181,13 @@ def _first_frame_png(video: Path, target: Path, index: int) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from segtrack.data import read_seqmap
-    from segtrack.inference import track_source
+    import torch
+
+    from segtrack.inference.runner import OutputOptions, track_source
     from segtrack.inference.tune import tune_checkpoint
     from segtrack.metrics import evaluate_dirs, format_table, to_json
-    from segtrack.utils.atomic import atomic_directory, atomic_write_text
+    from segtrack.pipeline import StreamOptions
+    from segtrack.pipeline.checkpoint import CheckpointFile
 
     config = Path(args.config)
     if not config.is_file():
@@ -207,8 +208,6 @@ def run(args: argparse.Namespace) -> int:
             threads = 0
         if threads < 1:
             raise CommandError(f"--threads: expected auto or an integer >= 1, got {args.threads}")
-    import torch
-
     torch.set_num_threads(threads)
     if threads > 1 and not args.fast:
         # The threads take every core: load the (small) windows in the training process instead
@@ -238,7 +237,8 @@ def run(args: argparse.Namespace) -> int:
         tune_seqmap = _tune_subset(train_seqmap, tmp / "tune.seqmap", DEMO_TUNE_SEQUENCES)
         print(f"segtrack demo: tuning the tracker on {len(read_seqmap(tune_seqmap))} train sequences "
               f"({train_seqmap.name})", file=sys.stderr)
-        tuned = tune_checkpoint(str(last), data_root, tune_seqmap, window=datamodule.val_window,
+        stream = StreamOptions(window=datamodule.val_window)
+        tuned = tune_checkpoint(str(last), data_root, tune_seqmap, stream=stream,
                                 thresholds=DEMO_THRESHOLDS, distances=DEMO_DISTANCES,
                                 overlap_priorities=DEMO_OVERLAP_PRIORITIES)
         atomic_write_text(tmp / "tracker.yaml", f"# segtrack demo: tuned on {train_seqmap} "
@@ -247,10 +247,8 @@ def run(args: argparse.Namespace) -> int:
         timings["tune_s"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        summary = track_source(
-            str(last), data_root, tmp / "tracks", tracker_config=tuned.config, seqmap=seqmap,
-            window=datamodule.val_window, write_video=True, progress=False,
-        )
+        summary = track_source(CheckpointFile(last), data_root, OutputOptions(tmp / "tracks"), stream,
+                               tuned.config, seqmap=seqmap, progress=False)
         timings["track_s"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()

@@ -21,6 +21,8 @@ import sys
 from segtrack.cli import CommandError
 from segtrack.utils.argtypes import checked_device, positive_int
 
+# Lazy: segtrack.deploy.export (torch) is imported inside run(), so that `segtrack export --help`
+# stays quick (see segtrack/cli.py).
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,24 +39,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from segtrack.deploy.export import ExportError, export_checkpoint
+    from segtrack.deploy.export import ExportError, ExportOptions, export_checkpoint
 
     if (args.height is None) != (args.width is None):
         raise CommandError("--height and --width must be given together (or neither, for any input size)")
     device = checked_device(args.device)
     try:
-        report = export_checkpoint(
-            args.checkpoint,
-            args.out,
-            window=args.window,
-            height=args.height,
-            width=args.width,
-            half=args.half,
-            device=device,
-            tracker_config=args.tracker,
-            verify=not args.no_verify,
-            overwrite=args.overwrite,
-        )
+        options = ExportOptions(window=args.window, height=args.height, width=args.width, half=args.half,
+                                device=device, verify=not args.no_verify, overwrite=args.overwrite)
+        report = export_checkpoint(args.checkpoint, args.out, options, args.tracker)
     except ExportError as err:
         raise CommandError(f"export check failed, nothing written: {err}") from err
     meta = report["metadata"]

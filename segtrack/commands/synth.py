@@ -7,6 +7,9 @@ import json
 import time
 from pathlib import Path
 
+# Lazy: segtrack.synth (OpenCV) is imported inside run(), so that `segtrack synth --help` stays
+# quick (see segtrack/cli.py).
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="dataset", metavar="DATASET")

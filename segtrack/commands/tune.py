@@ -17,6 +17,11 @@ from pathlib import Path
 
 from segtrack.cli import CommandError
 from segtrack.utils.argtypes import checked_device, image_size, number_list, positive_int
+from segtrack.utils.atomic import atomic_write_text, check_outside_inputs
+
+# Lazy: segtrack.inference.tune, segtrack.pipeline (torch) and segtrack.tracking (scipy) are
+# imported inside the functions, so that other commands never load them (see segtrack/cli.py);
+# `segtrack tune --help` reads its candidate defaults from segtrack.inference.tune.
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -59,7 +64,8 @@ def format_trials(result) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from segtrack.inference.tune import tune_checkpoint
-    from segtrack.utils.atomic import atomic_write_text, check_outside_inputs
+    from segtrack.pipeline import StreamOptions
+    from segtrack.tracking.config import OVERLAP_PRIORITIES
 
     out = Path(args.out)
     targets = [out] + ([Path(args.json)] if args.json else [])
@@ -72,8 +78,6 @@ def run(args: argparse.Namespace) -> int:
             raise CommandError(f"{path}: is a folder; expected a file name to write")
     if not Path(args.checkpoint).is_file():
         raise FileNotFoundError(f"--checkpoint {args.checkpoint}: file not found")
-    from segtrack.tracking.config import OVERLAP_PRIORITIES
-
     bad = [v for v in args.overlap_priorities if v not in OVERLAP_PRIORITIES]
     if bad:
         raise CommandError(f"--overlap-priorities: expected some of {','.join(OVERLAP_PRIORITIES)}, got {bad[0]!r}")
@@ -82,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     device = checked_device(args.device)
     result = tune_checkpoint(
         args.checkpoint, args.root, args.seqmap, tracker_config=args.tracker, thresholds=args.thresholds,
-        distances=args.distances, window=args.window, device=device, input_size=args.input_size,
+        distances=args.distances, stream=StreamOptions(window=args.window, device=device, input_size=args.input_size),
         max_frames=args.max_frames, iou_rule=args.iou_rule, overlap_priorities=args.overlap_priorities,
         low_thresholds=args.low_thresholds,
     )

@@ -1,7 +1,7 @@
 """Export a trained network as one TorchScript file with its metadata (``segtrack export``).
 
-    from segtrack.deploy import export_checkpoint
-    report = export_checkpoint("last.ckpt", "model.pt", window=8, height=375, width=1242)
+    >>> from segtrack.deploy import ExportOptions, export_checkpoint
+    >>> report = export_checkpoint("last.ckpt", "model.pt", ExportOptions(window=8, height=375, width=1242))
 
 The file holds ``torch.jit.script(DeployedSegTrack(net))`` (see
 :mod:`segtrack.deploy.deployed_module` for the signature) and ``meta.json`` (see
@@ -9,7 +9,7 @@ The file holds ``torch.jit.script(DeployedSegTrack(net))`` (see
 
 Before the file is written, the saved bytes are loaded back and one short window (seeded random
 frames at the export size) is run through both the loaded module and the eager network; a
-mismatch raises :class:`ExportError` (``verify=False`` skips this).
+mismatch raises :class:`ExportError` (``ExportOptions(verify=False)`` skips this).
 """
 
 from __future__ import annotations
@@ -18,20 +18,22 @@ import copy
 import io
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 import torchvision
 
-import segtrack
+from segtrack import __version__
 from segtrack.data.mots_objects import CLASS_NAMES
 from segtrack.deploy.deployed_module import DeployedSegTrack
 from segtrack.deploy.load import quiet_jit_deprecation
 from segtrack.deploy.metadata import FORMAT, FORMAT_VERSION, META_FILE, SIGNATURE, metadata_json
 from segtrack.models.checkpoint import load_network
+from segtrack.models.config import ModelConfig
 from segtrack.models.transform import IMAGENET_MEAN, IMAGENET_STD
-from segtrack.pipeline import DEFAULT_WINDOW, default_keep, inference_size, resolve_tracker_config
+from segtrack.pipeline import DEFAULT_WINDOW, TrackerConfigLike, check_device, default_keep, inference_size, resolve_tracker_config
 from segtrack.utils.atomic import atomic_write_bytes
 
 # The verification window: few small frames keep the check to seconds even for cfg9 on a CPU.
@@ -44,24 +46,39 @@ class ExportError(RuntimeError):
     """The scripted module does not reproduce the eager network (or cannot run)."""
 
 
+@dataclass(frozen=True)
+class ExportOptions:
+    """What the exported file is and how it is written.
+
+    ``window``: the window length the runner uses and the longest window the module accepts.
+    ``height`` / ``width``: fix the input size (frames of any other size are refused), or leave
+    both ``None`` for any size. ``half``: store float16 weights (for CUDA; on CPU the file builds
+    and loads). ``device``: where the network is scripted and verified (``cpu`` or ``cuda[:i]``;
+    the file loads anywhere with ``map_location``). ``verify``: run the check described in the
+    module docstring. ``overwrite``: replace an existing file (refused otherwise:
+    ``FileExistsError``).
+    """
+
+    window: int = DEFAULT_WINDOW
+    height: int | None = None
+    width: int | None = None
+    half: bool = False
+    device: str = "cpu"
+    verify: bool = True
+    overwrite: bool = False
+
+
 def export_checkpoint(
     checkpoint: str | os.PathLike,
     out: str | os.PathLike,
-    *,
-    window: int = DEFAULT_WINDOW,
-    height: int | None = None,
-    width: int | None = None,
-    half: bool = False,
-    device: str = "cpu",
-    tracker_config: Any = None,
-    verify: bool = True,
-    overwrite: bool = False,
+    options: ExportOptions = ExportOptions(),
+    tracker_config: TrackerConfigLike = None,
 ) -> dict[str, Any]:
     """Export the network of a segtrack checkpoint (read by ``load_network``) to ``out``.
 
     ``tracker_config``: a ``TrackerConfig``, its dict or a YAML path; ``None`` stores the
     checkpoint's tracker config, else ``TrackerConfig()`` (the defaults ``segtrack track`` uses).
-    See :func:`export_network` for the other arguments and the returned report.
+    See :func:`export_network` for the returned report.
     """
     net, cfg, ckpt_meta = load_network(checkpoint, map_location="cpu")
     training = {
@@ -71,41 +88,24 @@ def export_checkpoint(
         "hyper_parameters": ckpt_meta["hyper_parameters"],
     }
     tracker = resolve_tracker_config(tracker_config, ckpt_meta.get("tracker_config"))
-    return export_network(
-        net, cfg, out, window=window, height=height, width=width, half=half, device=device,
-        tracker_config=tracker, training=training, verify=verify, overwrite=overwrite,
-    )
+    return export_network(net, cfg, out, options, tracker, training=training)
 
 
 def export_network(
     net: torch.nn.Module,
-    cfg: Any,
+    cfg: ModelConfig,
     out: str | os.PathLike,
-    *,
-    window: int = DEFAULT_WINDOW,
-    height: int | None = None,
-    width: int | None = None,
-    half: bool = False,
-    device: str = "cpu",
-    tracker_config: Any = None,
+    options: ExportOptions = ExportOptions(),
+    tracker_config: TrackerConfigLike = None,
     training: dict[str, Any] | None = None,
-    verify: bool = True,
-    overwrite: bool = False,
 ) -> dict[str, Any]:
     """Script ``net`` (a ``SegTrackNet`` built from the ``ModelConfig`` ``cfg``) and write ``out``.
 
     Args:
-        window: the window length the runner uses and the longest window the module accepts.
-        height / width: fix the input size (frames of any other size are refused), or leave both
-            ``None`` for any size.
-        half: store float16 weights (for CUDA; on CPU the file builds and loads).
-        device: where the network is scripted and verified (``cpu`` or ``cuda[:i]``); the file
-            loads anywhere with ``map_location``.
+        options: window, input size, precision, device, verification, overwrite (:class:`ExportOptions`).
         tracker_config: stored as the tracker defaults (``TrackerConfig``, dict, YAML path, or
             ``None`` for ``TrackerConfig()``).
         training: provenance stored under ``"training"`` (checkpoint path, epoch, ...).
-        verify: run the check described in the module docstring.
-        overwrite: replace an existing ``out`` (refused otherwise: ``FileExistsError``).
 
     Returns ``{"path", "bytes", "metadata", "verify"}`` where ``verify`` is ``None`` (not asked),
     ``{"ran": True, "frames", "size", "detections", "max_abs_diff", "tolerance"}``, or
@@ -114,8 +114,9 @@ def export_network(
     included), ``FileExistsError``, :class:`ExportError` (also when the verification size is below
     that minimum: the check would pass with "0 detections" on a file that can never detect).
     """
+    window, height, width, half, device = options.window, options.height, options.width, options.half, options.device
     out_path = Path(out)
-    if out_path.exists() and not overwrite:
+    if out_path.exists() and not options.overwrite:
         raise FileExistsError(f"output {out_path} exists; pass --overwrite to replace it")
     if out_path.is_dir():
         raise ValueError(f"--out {out_path} is a folder; expected a file path such as model.pt")
@@ -125,10 +126,7 @@ def export_network(
         raise ValueError("--height and --width must be given together (or neither, for any input size)")
     if height is not None and (height < 1 or width < 1):
         raise ValueError(f"--height/--width must be positive, got {height}x{width}")
-    if str(device).startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError(f"--device {device}: CUDA is not available on this machine")
-    if not (str(device) == "cpu" or str(device).startswith("cuda")):
-        raise ValueError(f"--device: expected cpu, cuda or cuda:N, got {device!r}")
+    check_device(str(device))
     smallest = minimum_input_side(net)
     if height is not None and (height < smallest or width < smallest):
         raise ValueError(
@@ -149,7 +147,7 @@ def export_network(
     meta: dict[str, Any] = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
-        "segtrack_version": segtrack.__version__,
+        "segtrack_version": __version__,
         "torch_version": torch.__version__,
         "torchvision_version": torchvision.__version__,
         "signature": SIGNATURE,
@@ -186,7 +184,7 @@ def export_network(
         torch.jit.save(scripted, buffer, _extra_files={META_FILE: metadata_json(meta)})
     data = buffer.getvalue()
     report: dict[str, Any] | None = None
-    if verify:
+    if options.verify:
         with quiet_jit_deprecation():
             loaded = torch.jit.load(io.BytesIO(data), map_location=device)
         if half and not str(device).startswith("cuda"):
@@ -234,7 +232,7 @@ def _minimum_reason(net: torch.nn.Module) -> str:
 def _verify(
     net: torch.nn.Module,
     loaded: torch.jit.ScriptModule,
-    cfg: Any,
+    cfg: ModelConfig,
     height: int | None,
     width: int | None,
     window: int,

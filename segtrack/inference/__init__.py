@@ -3,54 +3,30 @@
 Entry points: :func:`track_source` (network + tracker over a source, outputs written atomically)
 and :func:`write_overlay_video` (render tracker output over frames, e.g. for the demo). See
 :mod:`segtrack.inference.runner` for outputs and :mod:`segtrack.pipeline.streaming` for input size
-and window defaults.
+and window defaults. :mod:`segtrack.inference.arguments` holds the command-line options of a run.
+
+Names are resolved lazily, as in :mod:`segtrack.deploy`: the command-line modules declare their
+options from :mod:`segtrack.inference.arguments` without importing torch, so that ``segtrack
+track --help`` stays quick.
 """
 
-from segtrack.inference.progress import Progress
-from segtrack.inference.runner import track_source
-from segtrack.inference.sources import (
-    CorruptFrame,
-    Frame,
-    FrameSource,
-    ImageFolderSource,
-    SourceError,
-    VideoSource,
-    open_sources,
-)
-from segtrack.inference.writers import (
-    MotsTxtWriter,
-    OverlayRenderer,
-    OverlayVideoWriter,
-    PngInstanceWriter,
-    instance_map,
-    track_color,
-    write_overlay_video,
-)
+from __future__ import annotations
 
-# The input size rule and the window schedule live in segtrack.pipeline (shared with training).
-from segtrack.pipeline import DEFAULT_WINDOW, WindowPlan, default_keep, inference_size, iter_windows, plan_windows
+from segtrack.utils.lazy import lazy_attributes
 
-__all__ = [
-    "CorruptFrame",
-    "DEFAULT_WINDOW",
-    "Frame",
-    "FrameSource",
-    "ImageFolderSource",
-    "MotsTxtWriter",
-    "OverlayRenderer",
-    "OverlayVideoWriter",
-    "PngInstanceWriter",
-    "Progress",
-    "SourceError",
-    "VideoSource",
-    "WindowPlan",
-    "default_keep",
-    "inference_size",
-    "instance_map",
-    "iter_windows",
-    "open_sources",
-    "plan_windows",
-    "track_color",
-    "track_source",
-    "write_overlay_video",
-]
+__getattr__, __all__ = lazy_attributes(__name__, {
+    "segtrack.inference.progress": ("FrameProgress",),
+    "segtrack.inference.runner": ("OutputOptions", "report_run", "track_source"),
+    "segtrack.inference.sources": (
+        "CorruptFrame", "Frame", "FrameSource", "ImageFolderSource", "SourceError", "VideoSource", "open_sources",
+        "sources_to_run",
+    ),
+    "segtrack.inference.writers": (
+        "MotsTxtWriter", "OverlayRenderer", "OverlayVideoWriter", "PngInstanceWriter", "instance_map", "track_color",
+        "write_overlay_video",
+    ),
+    # The input size rule and the window schedule live in segtrack.pipeline (shared with training).
+    "segtrack.pipeline": (
+        "DEFAULT_WINDOW", "StreamOptions", "WindowPlan", "default_keep", "inference_size", "iter_windows", "plan_windows",
+    ),
+})

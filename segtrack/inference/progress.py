@@ -1,100 +1,94 @@
-"""A small progress display on stderr: frames done, frames per second and ETA.
+"""Progress of one sequence on stderr, drawn by tqdm: frames done, frames per second, time left.
 
-On a terminal the line is redrawn in place (carriage return); elsewhere (CI logs, files) a full
-line is printed at most every ``log_interval`` seconds so logs stay short. ``message`` prints a
-line (a warning) without garbling the progress line.
+On a terminal tqdm redraws its bar in place (at most 5 times a second). Anywhere else (CI logs,
+``> file``) a redrawn bar would pile up as one endless line of carriage returns, so each draw
+becomes one short plain line instead, at most every ``log_interval`` seconds (and one at the start
+and the end of the sequence). :meth:`FrameProgress.message` prints a warning on a line of its own
+without garbling the bar, also when the bar is switched off.
 """
 
 from __future__ import annotations
 
 import sys
-import time
 from typing import TextIO
 
+from tqdm import tqdm
 
-def format_duration(seconds: float) -> str:
-    """``H:MM:SS`` (``--:--:--`` when unknown)."""
-    if seconds != seconds or seconds < 0 or seconds == float("inf"):
-        return "--:--:--"
-    s = int(round(seconds))
-    return f"{s // 3600}:{(s // 60) % 60:02d}:{s % 60:02d}"
+#: A log line, e.g. ``0003: 120/300 frames 40% [00:41<01:02, 2.90frame/s]``.
+LOG_FORMAT = "{desc}: {n_fmt}/{total_fmt} frames {percentage:.0f}% [{elapsed}<{remaining}, {rate_fmt}]"
+#: A log line for a source of unknown length (no percentage, no time left).
+LOG_FORMAT_NO_TOTAL = "{desc}: {n_fmt} frames [{elapsed}, {rate_fmt}]"
 
 
-class Progress:
-    """Progress of one sequence. ``total`` may be ``None`` (unknown length: no ETA).
+class FrameProgress:
+    """The bar of one sequence of ``total`` frames (``None``: unknown length, no time left).
 
-    ``enabled=False`` silences the bar but keeps counting (``done``, ``fps``) and still prints
-    :meth:`message` lines, which carry warnings the user must see.
+    ``enabled=False`` draws nothing; :meth:`message` lines (warnings the user must see) are still
+    printed.
     """
 
     def __init__(
         self,
         label: str,
         total: int | None = None,
-        stream: TextIO | None = None,
+        *,
         enabled: bool = True,
-        min_interval: float = 0.2,
+        stream: TextIO | None = None,
         log_interval: float = 10.0,
     ) -> None:
-        self.label = label
-        self.total = total
-        self.stream = stream if stream is not None else sys.stderr
-        self.enabled = enabled
-        self.done = 0
-        self.start = time.perf_counter()
-        self._tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self._interval = min_interval if self._tty else log_interval
-        self._last_draw = -float("inf")
-        self._line_open = False
-
-    @property
-    def elapsed(self) -> float:
-        return time.perf_counter() - self.start
-
-    @property
-    def fps(self) -> float:
-        elapsed = self.elapsed
-        return self.done / elapsed if elapsed > 0 else 0.0
-
-    def eta(self) -> float:
-        """Seconds left at the current rate (``nan`` when the total or the rate is unknown)."""
-        if self.total is None or self.done == 0:
-            return float("nan")
-        return max(0, self.total - self.done) / max(self.fps, 1e-9)
-
-    def text(self) -> str:
-        total = "?" if self.total is None else str(self.total)
-        pct = f" {100.0 * self.done / self.total:5.1f}%" if self.total else ""
-        return f"{self.label}: {self.done}/{total} frames{pct}  {self.fps:.2f} fps  ETA {format_duration(self.eta())}"
+        self.stream = sys.stderr if stream is None else stream
+        terminal = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._out: TextIO = self.stream if terminal else _LineLog(self.stream)  # type: ignore[assignment]
+        log_format = LOG_FORMAT if total else LOG_FORMAT_NO_TOTAL
+        self._bar = tqdm(
+            total=total,
+            desc=label,
+            unit="frame",
+            file=self._out,
+            disable=not enabled,
+            mininterval=0.2 if terminal else log_interval,
+            # Check the clock at every frame: tqdm's adaptive count would let its monitor thread
+            # force extra redraws (two log lines within a second).
+            miniters=1,
+            dynamic_ncols=terminal,
+            bar_format=None if terminal else log_format,
+            leave=True,
+        )
 
     def update(self, n: int = 1) -> None:
-        self.done += n
-        now = time.perf_counter()
-        if self.enabled and now - self._last_draw >= self._interval:
-            self._draw()
-            self._last_draw = now
+        self._bar.update(n)
 
     def message(self, text: str) -> None:
-        """Print ``text`` on its own line (the progress line is redrawn after it)."""
-        self._end_line()
-        print(text, file=self.stream, flush=True)
+        """Print ``text`` on its own line (the bar is redrawn below it)."""
+        tqdm.write(text, file=self._out if not self._bar.disable else self.stream)
+        self.stream.flush()
 
     def close(self) -> None:
         """Draw the final state and end the line."""
-        if self.enabled:
-            self._draw()
-            self._end_line()
+        self._bar.close()
 
-    def _draw(self) -> None:
-        if self._tty:
-            self.stream.write("\r" + self.text() + "\x1b[K")
-            self._line_open = True
-        else:
-            self.stream.write(self.text() + "\n")
-        self.stream.flush()
+    def __enter__(self) -> "FrameProgress":
+        return self
 
-    def _end_line(self) -> None:
-        if self._line_open:
-            self.stream.write("\n")
-            self.stream.flush()
-            self._line_open = False
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class _LineLog:
+    """A text stream for tqdm that writes each redraw (``"\\r" + text + padding``) as one line.
+
+    Bare carriage returns, padding and the newline tqdm ends its bar with carry nothing in a log
+    and are dropped.
+    """
+
+    def __init__(self, stream: TextIO) -> None:
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        line = text.replace("\r", "").rstrip()
+        if line:
+            self._stream.write(line + "\n")
+        return len(text)
+
+    def flush(self) -> None:
+        self._stream.flush()

@@ -18,7 +18,7 @@ offset follow the temporal module. Outputs are always written at the source reso
 
 Corrupt frames are reported on stderr and skipped (see :mod:`segtrack.inference.sources`): the
 txt has no lines for them and later frames keep their true indices; the overlay video leaves them
-out; ``summary.json`` lists them. The whole ``out_dir`` is built with
+out; ``summary.json`` lists them. The whole output folder is built with
 :func:`segtrack.utils.atomic.atomic_directory`: on any error nothing is left half-written.
 
 ``summary.json``::
@@ -52,18 +52,24 @@ import os
 import sys
 import time
 from contextlib import ExitStack
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
-import torch
-
 from segtrack.data.mots_objects import CAR, CLASS_NAMES, PEDESTRIAN
 from segtrack.data.seqmap import SeqmapEntry, write_seqmap
-from segtrack.inference.progress import Progress
-from segtrack.inference.sources import CorruptFrame, EarlyEnd, FrameSource, open_sources
+from segtrack.inference.progress import FrameProgress
+from segtrack.inference.sources import CorruptFrame, EarlyEnd, FrameSource, sources_to_run
 from segtrack.inference.writers import MotsTxtWriter, OverlayRenderer, OverlayVideoWriter, PngInstanceWriter
-from segtrack.pipeline import STREAMING_KEY, StreamSettings, resolve_network, resolve_tracker_config, stream_detections
-from segtrack.pipeline.network import TrackerConfigLike
+from segtrack.pipeline import (
+    LoadedNetwork,
+    NetworkSource,
+    StreamOptions,
+    StreamSettings,
+    TrackerConfigLike,
+    resolve_tracker_config,
+    stream_detections,
+)
 from segtrack.tracking import Tracker, TrackerConfig
 from segtrack.utils.atomic import atomic_directory, atomic_write_text, check_outside_inputs, check_replaceable_folder
 from segtrack.utils.memory import map_large_buffers
@@ -75,76 +81,67 @@ if TYPE_CHECKING:  # the exported-model runner streams without importing the net
 RUN_SEQMAP = "run.seqmap"
 
 
+@dataclass(frozen=True)
+class OutputOptions:
+    """Where a run writes and what: ``folder`` gets ``<seq>.txt``, ``run.seqmap`` and
+    ``summary.json`` always, ``instances/<seq>/<frame:06d>.png`` maps with ``png``, and
+    ``<seq>_overlay.mp4`` with ``video`` (each track's recent path drawn with ``trajectories``).
+    ``overwrite`` replaces a folder a previous run wrote (anything else is refused)."""
+
+    folder: str | os.PathLike
+    png: bool = False
+    video: bool = True
+    trajectories: bool = False
+    overwrite: bool = False
+
+
 def track_source(
-    network: str | os.PathLike | torch.nn.Module,
+    network: NetworkSource,
     source: str | os.PathLike | Sequence[FrameSource],
-    out_dir: str | os.PathLike,
+    outputs: OutputOptions,
+    stream: StreamOptions = StreamOptions(),
     tracker_config: TrackerConfigLike = None,
-    window: int | None = None,
-    keep: int | None = None,
-    device: str = "cpu",
-    half: bool = False,
-    write_png: bool = False,
-    write_video: bool = True,
-    trajectories: bool = False,
-    overwrite: bool = False,
+    *,
     seqmap: str | os.PathLike | None = None,
-    progress: bool = True,
     max_frames: int | None = None,
-    model_config: ModelConfig | None = None,
-    input_size: tuple[int, int] | None = None,
-    mask_threshold: float | None = None,
+    progress: bool = True,
 ) -> dict[str, Any]:
-    """Run ``network`` + tracker over every sequence of ``source``; write results to ``out_dir``.
+    """Run ``network`` + tracker over every sequence of ``source``; write what ``outputs`` asks.
 
     Args:
-        network: a ``SegTrackNet`` (then ``model_config`` or ``network.config`` gives its
-            ``ModelConfig``) or the path of a segtrack checkpoint (loaded with
-            ``segtrack.models.checkpoint.load_network``).
+        network: a checkpoint (:class:`segtrack.pipeline.checkpoint.CheckpointFile`, loaded after
+            the outputs, options and sources passed their checks) or a network in memory
+            (:class:`~segtrack.pipeline.LoadedNetwork`: module, model config, checkpoint meta).
         source: a video file, image folder, KITTI sequence folder or dataset root (with
-            ``seqmap``), or a list of :class:`FrameSource`.
+            ``seqmap``: the sequences and frame ranges to run), or a list of :class:`FrameSource`.
+        outputs: the output folder and the optional outputs (:class:`OutputOptions`).
+        stream: window, keep, mask threshold, input size, device and half
+            (:class:`~segtrack.pipeline.StreamOptions`; its ``None`` values come from the
+            checkpoint's record, else the defaults).
         tracker_config: a ``TrackerConfig``, its dict, a YAML path, or ``None``: the tracker
             config stored in the checkpoint if there is one, else ``TrackerConfig()`` (Track
             R-CNN's values, as in ``configs/tracker/default.yaml``).
-        window / keep / mask_threshold: window length ``T``, frames emitted per window and mask
-            probability threshold; ``None``: what the checkpoint recorded (the training window), else
-            8 frames, the temporal module's keep and 0.5 (see
-            :class:`segtrack.pipeline.StreamSettings`).
-        device / half: ``"cpu"`` or ``"cuda[:i]"``; ``half`` runs the network under float16
-            autocast (CUDA only).
-        write_png / write_video / trajectories: optional outputs.
-        overwrite: replace an existing ``out_dir`` (refused otherwise: ``FileExistsError``).
         max_frames: read at most this many frames of each sequence.
-        input_size: ``(h, w)`` overriding the size derived from the model config.
+        progress: draw a progress bar per sequence on stderr (warnings are printed either way).
 
-    Returns the summary dict also written to ``out_dir/summary.json``.
+    Returns the summary dict also written to ``outputs.folder/summary.json``.
     Raises ``FileExistsError``, ``FileNotFoundError``, ``ValueError`` (bad sources, checkpoints,
-    options); ``out_dir`` is then left as it was.
+    options); the output folder is then left as it was.
     """
-    out_path = Path(out_dir)
+    out_path = Path(outputs.folder)
     # Refused before any work: an output over one of the inputs, or over something segtrack did
     # not write (see segtrack.utils.atomic).
-    inputs = [*_input_paths(source), seqmap, *(p for p in (network, tracker_config) if isinstance(p, (str, os.PathLike)))]
+    tracker_file = [tracker_config] if isinstance(tracker_config, (str, os.PathLike)) else []
+    inputs = [*_input_paths(source), seqmap, network.path, *tracker_file]
     check_outside_inputs(out_path, inputs)
-    check_replaceable_folder(out_path, overwrite)
-    if half and not str(device).startswith("cuda"):
-        raise ValueError("--half needs a CUDA device (--device cuda); float16 on CPU is not supported")
-    if str(device).startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError(f"--device {device}: CUDA is not available on this machine")
-    if input_size is not None and (len(input_size) != 2 or min(input_size) < 1):
-        raise ValueError(f"input_size must be (height, width) with positive sides, got {input_size}")
-    sources = list(source) if isinstance(source, (list, tuple)) else open_sources(source, seqmap, max_frames)
-    if not sources:
-        raise ValueError(f"{source}: no sequences to run")
-    names = [s.name for s in sources]
-    if len(set(names)) != len(names):
-        raise ValueError(f"{source}: sequence names repeat ({names}); each needs its own <seq>.txt")
-    net, cfg, meta = resolve_network(network, model_config)
-    tracker_cfg = resolve_tracker_config(tracker_config, meta.get("tracker_config") if meta else None)
-    recorded = meta["hyper_parameters"].get(STREAMING_KEY) if meta else None
-    settings = StreamSettings.resolve(cfg, recorded, window, keep, mask_threshold)
+    check_replaceable_folder(out_path, outputs.overwrite)
+    stream.check()
+    sources = sources_to_run(source, seqmap, max_frames)
+    loaded = network.load()
+    tracker_cfg = resolve_tracker_config(tracker_config, loaded.recorded_tracker)
+    settings = stream.settings(loaded)
 
-    net = net.to(device).eval()
+    net = loaded.module.to(stream.device).eval()
     started = time.perf_counter()
     summary: dict[str, Any] = {
         "frames": 0,
@@ -155,18 +152,16 @@ def track_source(
         "keep": settings.keep,
         "offset": settings.offset,
         "mask_threshold": settings.mask_threshold,
-        "device": str(device),
-        "half": bool(half),
-        "checkpoint": meta["path"] if meta else None,
-        "model": _model_summary(cfg),
+        "device": str(stream.device),
+        "half": bool(stream.half),
+        "checkpoint": loaded.path,
+        "model": _model_summary(loaded.config),
         "tracker": tracker_cfg.to_dict(),
     }
-    with atomic_directory(out_path, overwrite=overwrite, inputs=inputs) as tmp:
+    with atomic_directory(out_path, overwrite=outputs.overwrite, inputs=inputs) as tmp:
         for src in sources:
-            seq = _run_sequence(
-                net, cfg, src, tmp, tracker_cfg, settings, device, half, write_png, write_video,
-                trajectories, progress, input_size,
-            )
+            seq = _run_sequence(LoadedNetwork(net, loaded.config), src, tmp, outputs, tracker_cfg, settings, stream,
+                                progress)
             summary["sequences"][src.name] = seq
             summary["frames"] += seq["frames"]
             for name in ("car", "pedestrian"):
@@ -183,12 +178,19 @@ def track_source(
     return summary
 
 
-def report_lost_frames(prog: str, source: Any, summary: dict[str, Any], strict: bool) -> int:
-    """Print one warning per sequence of ``summary`` that ended early; the exit status for ``--strict``.
-
-    Returns 1 when ``strict`` and any frame was lost (early end or skipped corrupt frames), else 0.
-    """
+def report_run(prog: str, out: str | os.PathLike, source: str | os.PathLike, summary: dict[str, Any], strict: bool) -> int:
+    """Print what a run wrote (stdout) and one warning per sequence that ended early (stderr);
+    return the exit status: 1 when ``strict`` and any frame was lost (early end or skipped
+    corrupt frames), else 0."""
     sequences = summary["sequences"]
+    skipped = sum(len(s["skipped_frames"]) for s in sequences.values())
+    note = f", {skipped} corrupt frame(s) skipped" if skipped else ""
+    print(
+        f"wrote {out}: {len(sequences)} sequence(s), {summary['frames']} frames, "
+        f"{summary['tracks']['car']} car / {summary['tracks']['pedestrian']} pedestrian tracks, "
+        f"{summary['fps']:.2f} fps{note}",
+        file=sys.stdout,
+    )
     for name, seq in sequences.items():
         if seq["ended_early"]:
             where = source if len(sequences) == 1 else f"{source} (sequence {name})"
@@ -200,7 +202,7 @@ def report_lost_frames(prog: str, source: Any, summary: dict[str, Any], strict: 
     return 0
 
 
-def _input_paths(source: Any) -> list[str | os.PathLike]:
+def _input_paths(source: str | os.PathLike | Sequence[FrameSource]) -> list[str | os.PathLike]:
     """The paths a source reads (one path, or each ``FrameSource``'s)."""
     if isinstance(source, (str, os.PathLike)):
         return [source]
@@ -213,51 +215,47 @@ def _model_summary(cfg: ModelConfig) -> dict[str, Any]:
 
 
 def _run_sequence(
-    net: torch.nn.Module,
-    cfg: ModelConfig,
+    network: LoadedNetwork,
     src: FrameSource,
     out: Path,
+    outputs: OutputOptions,
     tracker_cfg: TrackerConfig,
     settings: StreamSettings,
-    device: str,
-    half: bool,
-    write_png: bool,
-    write_video: bool,
-    trajectories: bool,
+    stream: StreamOptions,
     show_progress: bool,
-    input_size: tuple[int, int] | None,
 ) -> dict[str, Any]:
     # Frame-sized buffers must not fragment the heap, or peak memory grows with the video's
     # length (see segtrack.utils.memory).
     map_large_buffers()
-    bar = Progress(src.name, src.expected_frames(), enabled=show_progress)
+    bar = FrameProgress(src.name, src.expected_frames(), enabled=show_progress)
 
     def on_corrupt(source: FrameSource, item: CorruptFrame) -> None:
         bar.message(f"warning: {source.path}: frame {item.index} skipped: {item.reason}")
 
     src.on_corrupt = on_corrupt
     tracker = Tracker(tracker_cfg)
-    renderer = OverlayRenderer(trajectories=trajectories)
+    renderer = OverlayRenderer(trajectories=outputs.trajectories)
     track_ids: dict[int, set[int]] = {CAR: set(), PEDESTRIAN: set()}
     info: dict[str, Any] = {}
     frames_done = 0
     first_frame: int | None = None
     last_frame: int | None = None
     started = time.perf_counter()
-    outputs = {"txt": f"{src.name}.txt"}
-    if write_png:
-        outputs["png"] = f"instances/{src.name}"
-    if write_video:
-        outputs["video"] = f"{src.name}_overlay.mp4"
+    files = {"txt": f"{src.name}.txt"}
+    if outputs.png:
+        files["png"] = f"instances/{src.name}"
+    if outputs.video:
+        files["video"] = f"{src.name}_overlay.mp4"
 
     with ExitStack() as stack:
-        txt = stack.enter_context(MotsTxtWriter(out / outputs["txt"]))
-        png = PngInstanceWriter(out / outputs["png"]) if write_png else None
+        stack.callback(bar.close)
+        txt = stack.enter_context(MotsTxtWriter(out / files["txt"]))
+        png = PngInstanceWriter(out / files["png"]) if outputs.png else None
         video: OverlayVideoWriter | None = None
         objects_written = 0
         for frame, dets in stream_detections(
-            net, cfg, src, settings.window, settings.keep, settings.offset, device, half, input_size,
-            settings.mask_threshold, info,
+            network.module, network.config, src, settings.window, settings.keep, settings.offset, stream.device,
+            stream.half, stream.input_size, settings.mask_threshold, info,
         ):
             h, w = frame.size
             tracked = tracker.update(dets)
@@ -266,16 +264,15 @@ def _run_sequence(
                 track_ids.setdefault(int(obj.class_id), set()).add(int(obj.track_id))
             if png is not None:
                 png.write_frame(frame.index, tracked, h, w)
-            if write_video:
+            if outputs.video:
                 if video is None:
-                    video = stack.enter_context(OverlayVideoWriter(out / outputs["video"], src.fps, (h, w)))
+                    video = stack.enter_context(OverlayVideoWriter(out / files["video"], src.fps, (h, w)))
                 video.write(renderer.render(frame.image, tracked))
             frames_done += 1
             if first_frame is None:
                 first_frame = frame.index
             last_frame = frame.index
             bar.update()
-    bar.close()
     elapsed = time.perf_counter() - started
     return {
         "frames": frames_done,
@@ -291,6 +288,6 @@ def _run_sequence(
         "skipped_frames": [{"index": c.index, "reason": c.reason} for c in src.corrupt],
         "frames_lost": len(src.corrupt) + (src.ended_early.lost if src.ended_early is not None else 0),
         "ended_early": src.ended_early._asdict() if src.ended_early is not None else None,
-        "outputs": outputs,
+        "outputs": files,
     }
 

@@ -41,7 +41,7 @@ import re
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator, NamedTuple
+from typing import Callable, Iterator, NamedTuple, Sequence
 
 import cv2
 import numpy as np
@@ -331,6 +331,23 @@ def open_sources(
             f"{path / 'image_02'}/<seq>/<frame:06d>.png (render frames with `segtrack synth replay`)"
         )
     return [ImageFolderSource(path, max_frames=max_frames)]
+
+
+def sources_to_run(
+    source: str | os.PathLike | Sequence[FrameSource],
+    seqmap: str | os.PathLike | None = None,
+    max_frames: int | None = None,
+) -> list[FrameSource]:
+    """The sequences a run writes: ``source`` opened with :func:`open_sources` (or a list of
+    sources as given), refused when there is none or when two share a name (each sequence
+    writes its own ``<seq>.txt``)."""
+    sources = list(source) if isinstance(source, (list, tuple)) else open_sources(source, seqmap, max_frames)
+    if not sources:
+        raise ValueError(f"{source}: no sequences to run")
+    names = [s.name for s in sources]
+    if len(set(names)) != len(names):
+        raise ValueError(f"{source}: sequence names repeat ({names}); each needs its own <seq>.txt")
+    return sources
 
 
 def _dataset_sources(

@@ -23,23 +23,20 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
-import torch
-
 from segtrack.data.mots_objects import CAR, CLASS_NAMES, PEDESTRIAN
 from segtrack.inference.sources import open_sources
-from segtrack.models.config import ModelConfig
 from segtrack.pipeline import (
-    STREAMING_KEY,
     CompactDetections,
     DetectionCollector,
-    StreamSettings,
-    resolve_network,
+    NetworkSource,
+    StreamOptions,
+    TrackerConfigLike,
     resolve_tracker_config,
     score_floor,
     stream_detections,
     track_and_evaluate,
 )
-from segtrack.pipeline.network import TrackerConfigLike
+from segtrack.pipeline.checkpoint import CheckpointFile
 from segtrack.tracking import TrackerConfig
 from segtrack.tracking.config import OVERLAP_PRIORITIES
 
@@ -72,39 +69,35 @@ class TuneResult:
 
 
 def collect_detections(
-    network: str | os.PathLike | torch.nn.Module,
+    network: NetworkSource,
     root: str | os.PathLike,
     seqmap: str | os.PathLike | None = None,
-    window: int | None = None,
-    device: str = "cpu",
-    input_size: tuple[int, int] | None = None,
-    mask_threshold: float | None = None,
+    stream: StreamOptions = StreamOptions(),
+    *,
     min_score: float = 0.0,
     max_frames: int | None = None,
-    model_config: ModelConfig | None = None,
-) -> tuple[DetectionCollector, dict[str, Any] | None]:
+) -> DetectionCollector:
     """Network detections of every frame of the dataset ``root`` (sequences of ``seqmap``).
 
-    ``network`` is a checkpoint path or a ``SegTrackNet`` (with ``model_config``). The frames
-    stream as in ``segtrack track`` (:func:`segtrack.pipeline.stream_detections`); ``window`` and
-    ``mask_threshold`` default to what the checkpoint recorded (see
-    :class:`segtrack.pipeline.StreamSettings`). Detections below ``min_score`` are dropped.
-    Returns the collector and the checkpoint meta (``None`` for a module), whose
-    ``tracker_config`` is the tracker the training run validated with.
+    ``network`` is a checkpoint (:class:`~segtrack.pipeline.checkpoint.CheckpointFile`) or a
+    network in memory (:class:`~segtrack.pipeline.LoadedNetwork`).
+    The frames stream as in ``segtrack track`` (:func:`segtrack.pipeline.stream_detections`) with
+    ``stream``'s options, whose ``None`` values come from what the checkpoint recorded (see
+    :class:`segtrack.pipeline.StreamOptions`). Detections below ``min_score`` are dropped.
     """
-    net, cfg, meta = resolve_network(network, model_config)
-    recorded = meta["hyper_parameters"].get(STREAMING_KEY) if meta else None
-    settings = StreamSettings.resolve(cfg, recorded, window, None, mask_threshold)
-    net = net.to(device).eval()
+    loaded = network.load()
+    stream.check()
+    settings = stream.settings(loaded)
+    net = loaded.module.to(stream.device).eval()
     collector = DetectionCollector()
     sources = open_sources(root, seqmap, max_frames)
     if not sources:
         raise ValueError(f"{root}: no sequences to tune on")
     for src in sources:
-        for frame, dets in stream_detections(net, cfg, src, settings.window, settings.keep, settings.offset, device,
-                                             False, input_size, settings.mask_threshold):
+        for frame, dets in stream_detections(net, loaded.config, src, settings.window, settings.keep, settings.offset,
+                                             stream.device, stream.half, stream.input_size, settings.mask_threshold):
             collector.add(src.name, frame.index, CompactDetections.from_frame(dets, min_score=min_score))
-    return collector, meta
+    return collector
 
 
 def _with(config: TrackerConfig, class_id: int, option: str, value: float) -> TrackerConfig:
@@ -234,9 +227,7 @@ def tune_checkpoint(
     tracker_config: TrackerConfigLike = None,
     thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
     distances: Sequence[float] = DEFAULT_DISTANCES,
-    window: int | None = None,
-    device: str = "cpu",
-    input_size: tuple[int, int] | None = None,
+    stream: StreamOptions = StreamOptions(),
     max_frames: int | None = None,
     iou_rule: str = "trackeval",
     overlap_priorities: Sequence[str] = (),
@@ -245,13 +236,9 @@ def tune_checkpoint(
     """:func:`collect_detections` + :func:`tune_tracker`; the base tracker is ``tracker_config``
     (a ``TrackerConfig``, dict or YAML path) or else the one stored in the checkpoint."""
     check_candidates(thresholds, distances, overlap_priorities, low_thresholds)  # before the network pass
-    net, cfg, meta = resolve_network(checkpoint, None)
-    base = resolve_tracker_config(tracker_config, meta.get("tracker_config") if meta else None)
+    network = CheckpointFile(checkpoint).load()
+    base = resolve_tracker_config(tracker_config, network.recorded_tracker)
     # Keep every detection any trial (or the base config) could use.
     floors = list(thresholds) + list(low_thresholds) + [score_floor(base)]
-    # The network is passed on as a module: resolve the window and mask threshold the checkpoint
-    # recorded here, where its meta is known.
-    settings = StreamSettings.resolve(cfg, meta["hyper_parameters"].get(STREAMING_KEY) if meta else None, window)
-    collector, _ = collect_detections(net, root, seqmap, settings.window, device, input_size, settings.mask_threshold,
-                                      min_score=min(floors), max_frames=max_frames, model_config=cfg)
+    collector = collect_detections(network, root, seqmap, stream, min_score=min(floors), max_frames=max_frames)
     return tune_tracker(collector, root, base, thresholds, distances, iou_rule, overlap_priorities, low_thresholds)

@@ -13,12 +13,24 @@ neither of them.
   (whole sequences of detections, masks as RLE) and :func:`score_floor`.
 - :mod:`~segtrack.pipeline.scoring`: :func:`track_and_evaluate` (tracker + MOTS evaluation over
   collected frames), :func:`flatten_metrics` (the logged ``val/*`` names).
-- :mod:`~segtrack.pipeline.network`: :func:`resolve_network` (checkpoint path or module) and
-  :func:`resolve_tracker_config`.
+- :mod:`~segtrack.pipeline.network`: :class:`LoadedNetwork` (a network, its model config and its
+  checkpoint's meta), :class:`NetworkSource` (what a run loads its network from),
+  :class:`StreamOptions` (what a caller asks of the streaming: window, keep, mask threshold, input
+  size, device, half), :func:`check_device` and :func:`resolve_tracker_config`.
+- :mod:`~segtrack.pipeline.checkpoint`: :class:`CheckpointFile`, a checkpoint read when the run
+  needs its network. Not imported here: it imports the network code (:mod:`segtrack.models`),
+  which the exported-model runner never loads.
 """
 
 from segtrack.pipeline.detections import CompactDetections, DetectionCollector, score_floor
-from segtrack.pipeline.network import recorded_streaming, resolve_network, resolve_tracker_config
+from segtrack.pipeline.network import (
+    LoadedNetwork,
+    NetworkSource,
+    StreamOptions,
+    TrackerConfigLike,
+    check_device,
+    resolve_tracker_config,
+)
 from segtrack.pipeline.scoring import LOGGED_METRICS, flatten_metrics, load_ground_truth, run_tracker, track_and_evaluate
 from segtrack.pipeline.streaming import (
     DEFAULT_MASK_THRESHOLD,
@@ -38,9 +50,14 @@ __all__ = [
     "DEFAULT_WINDOW",
     "DetectionCollector",
     "LOGGED_METRICS",
+    "LoadedNetwork",
+    "NetworkSource",
     "STREAMING_KEY",
+    "StreamOptions",
     "StreamSettings",
+    "TrackerConfigLike",
     "WindowPlan",
+    "check_device",
     "check_window",
     "default_keep",
     "flatten_metrics",
@@ -49,8 +66,6 @@ __all__ = [
     "iter_windows",
     "load_ground_truth",
     "plan_windows",
-    "recorded_streaming",
-    "resolve_network",
     "resolve_tracker_config",
     "run_tracker",
     "score_floor",

@@ -1,17 +1,26 @@
-"""What a run streams with: the network (a checkpoint path or a module) and the tracker config."""
+"""What a run streams with: the network, how it streams (:class:`StreamOptions`) and the tracker config.
+
+Nothing here imports the network code (:mod:`segtrack.models`): the exported-model runner streams a
+TorchScript module through the same loop. A run takes any :class:`NetworkSource`: a
+:class:`LoadedNetwork` (a network in memory), or a checkpoint file that is only read when the run
+gets to it (:class:`segtrack.pipeline.checkpoint.CheckpointFile`, which imports the network code
+and so is not imported by this package).
+"""
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Union
+from typing import Any, Mapping, NamedTuple, Protocol, Union
 
 import torch
 
-from segtrack.pipeline.streaming import STREAMING_KEY
+from segtrack.pipeline.streaming import STREAMING_KEY, StreamSettings
 from segtrack.tracking import TrackerConfig
+from segtrack.utils.argtypes import checked_device
 
 if TYPE_CHECKING:  # the exported-model runner streams without importing the network code
     from segtrack.models.config import ModelConfig
@@ -19,25 +28,94 @@ if TYPE_CHECKING:  # the exported-model runner streams without importing the net
 TrackerConfigLike = Union[TrackerConfig, Mapping[str, Any], str, os.PathLike, None]
 
 
-def resolve_network(
-    network: str | os.PathLike | torch.nn.Module, model_config: ModelConfig | None
-) -> tuple[torch.nn.Module, ModelConfig, dict[str, Any] | None]:
-    """``(net, model_config, checkpoint meta or None)`` for a checkpoint path or a network.
+class NetworkSource(Protocol):
+    """A network a run can load once its cheaper checks have passed."""
 
-    A module needs its :class:`ModelConfig`: ``model_config``, else its ``config`` attribute.
+    @property
+    def path(self) -> str | None:
+        """The file it is read from (an input the outputs must not overwrite), ``None`` if none."""
+
+    def load(self) -> "LoadedNetwork":
+        """The network, ready to stream."""
+
+
+class LoadedNetwork(NamedTuple):
+    """A network ready to stream, with what the run needs to know about it.
+
+    ``module``: anything with ``SegTrackNet.stream``'s contract (a ``SegTrackNet`` or an exported
+    module). ``config``: its :class:`~segtrack.models.ModelConfig`, or an object with the fields
+    the streaming loop reads (``min_size``, ``max_size``, ``temporal``, ``temporal_layers``,
+    ``embedding_dim``). ``checkpoint``: the meta dict ``load_network`` returns (``path``,
+    ``tracker_config``, ``hyper_parameters``, ...), ``None`` for a network built in memory.
+    The same fields in the same order as ``load_network``'s result, so either one fits.
     """
-    if isinstance(network, (str, os.PathLike)):
-        # Lazy: segtrack.deploy.run_exported streams an exported module through this package and
-        # must not import the network code (segtrack.models).
-        from segtrack.models.checkpoint import load_network
 
-        return load_network(network, map_location="cpu")
-    if not isinstance(network, torch.nn.Module):
-        raise TypeError(f"network must be a SegTrackNet or a checkpoint path, got {type(network).__name__}")
-    cfg = model_config if model_config is not None else getattr(network, "config", None)
-    if cfg is None:
-        raise ValueError("pass model_config= (the network's ModelConfig); the network does not carry one")
-    return network, cfg, None
+    module: torch.nn.Module
+    config: ModelConfig
+    checkpoint: Mapping[str, Any] | None = None
+
+    @property
+    def path(self) -> str | None:
+        """The checkpoint file it came from (``None`` for a network built in memory)."""
+        return str(self.checkpoint["path"]) if self.checkpoint is not None else None
+
+    def load(self) -> "LoadedNetwork":
+        """Itself: already in memory."""
+        return self
+
+    @property
+    def recorded_streaming(self) -> Mapping[str, Any] | None:
+        """The streaming settings training recorded in the checkpoint (``None`` without one)."""
+        if self.checkpoint is None:
+            return None
+        return self.checkpoint["hyper_parameters"].get(STREAMING_KEY)
+
+    @property
+    def recorded_tracker(self) -> Mapping[str, Any] | None:
+        """The tracker config training validated with (``None`` without one)."""
+        return self.checkpoint.get("tracker_config") if self.checkpoint is not None else None
+
+
+def check_device(device: str, half: bool = False) -> str:
+    """``device`` (``cpu``, ``cuda`` or ``cuda:N``) if this machine can run on it; else a
+    ``ValueError`` naming ``--device`` (or ``--half``, which needs CUDA)."""
+    device = checked_device(device)
+    if half and not device.startswith("cuda"):
+        raise ValueError("--half needs a CUDA device (--device cuda); float16 on CPU is not supported")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"--device {device}: CUDA is not available on this machine")
+    return device
+
+
+@dataclass(frozen=True)
+class StreamOptions:
+    """How the caller asks the network to stream; ``None`` leaves a value to the checkpoint / model.
+
+    ``window`` / ``keep`` / ``mask_threshold``: window length ``T``, frames emitted per window and
+    mask probability threshold; ``None``: what the checkpoint recorded (the training window),
+    else 8 frames, the temporal module's keep and 0.5 (see :meth:`StreamSettings.resolve`).
+    ``input_size``: ``(h, w)`` the network sees, overriding the model config's resize rule.
+    ``device``: ``cpu``, ``cuda`` or ``cuda:N``; ``half`` runs the network under float16
+    autocast (CUDA only).
+    """
+
+    window: int | None = None
+    keep: int | None = None
+    mask_threshold: float | None = None
+    input_size: tuple[int, int] | None = None
+    device: str = "cpu"
+    half: bool = False
+
+    def check(self) -> None:
+        """Raise ``ValueError`` for options no run could use on this machine."""
+        check_device(self.device, self.half)
+        if self.input_size is not None and (len(self.input_size) != 2 or min(self.input_size) < 1):
+            raise ValueError(f"input_size must be (height, width) with positive sides, got {self.input_size}")
+
+    def settings(self, network: LoadedNetwork) -> StreamSettings:
+        """The window / keep / offset / mask threshold to run ``network`` with."""
+        return StreamSettings.resolve(network.config, network.recorded_streaming, self.window, self.keep,
+                                      self.mask_threshold)
 
 
 def resolve_tracker_config(tracker_config: TrackerConfigLike, from_checkpoint: Mapping[str, Any] | None) -> TrackerConfig:
@@ -53,16 +131,3 @@ def resolve_tracker_config(tracker_config: TrackerConfigLike, from_checkpoint: M
     if not path.is_file():
         raise FileNotFoundError(f"{path}: tracker config not found")
     return TrackerConfig.from_yaml(path)
-
-
-def recorded_streaming(checkpoint: str | os.PathLike) -> Mapping[str, Any] | None:
-    """The streaming settings a checkpoint recorded (``hyper_parameters["streaming"]``), read
-    without loading its weights (memory-mapped); ``None`` when the file has none or cannot be read
-    (loading it for the run reports why)."""
-    try:
-        ckpt = torch.load(checkpoint, map_location="cpu", weights_only=True, mmap=True)
-    except Exception:  # a missing or damaged file: the network load names the problem
-        return None
-    hparams = ckpt.get("hyper_parameters") if isinstance(ckpt, dict) else None
-    recorded = hparams.get(STREAMING_KEY) if isinstance(hparams, dict) else None
-    return recorded if isinstance(recorded, Mapping) else None
