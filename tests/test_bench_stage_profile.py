@@ -58,8 +58,8 @@ def test_stage_profile_reports_every_stage_of_both_configs_and_totals_are_their_
         assert result["objects_written"][name] > 0  # the tracker and writers had objects to handle
     assert result["configs"]["cfg1"]["pono"] == 0.0  # cfg1 has no PONO
     assert result["configs"]["cfg9"]["pono"] > 0.0
-    # the temporal modules' keep rule at T=2: conv3d with 2 layers and bilstm both emit 1 frame
-    assert result["windows"] == {"cfg1": {"window": 2, "keep": 1, "offset": 0}, "cfg9": {"window": 2, "keep": 1, "offset": 0}}
+    # shipped streaming at T=2: cfg1's conv3d (2 layers) emits 1 frame, cfg9 (stream_overlap 0) both
+    assert result["windows"] == {"cfg1": {"window": 2, "keep": 1, "offset": 0}, "cfg9": {"window": 2, "keep": 2, "offset": 0}}
     assert "not_timed_separately" not in result  # every wrapped call exists in the network
 
     stage_profile.print_table(result)
