@@ -179,7 +179,8 @@ def test_the_documented_coco_variant_of_cfg9_loads_the_whole_detector(
     path, _ = mask_rcnn_file
     config = REPO / "configs" / "kitti_mots" / "table3_cfg9.yaml"
     text = config.read_text()
-    variant = ["--model.init_args.network.layout", "fpn", "--model.init_args.pretrained_backbone", str(path),
+    # cfg9 ships the FPN layout, into which the whole COCO detector loads
+    variant = ["--model.init_args.pretrained_backbone", str(path),
                "--model.init_args.lr", "5.0e-7", "--model.init_args.warmup_steps", "0",
                "--model.init_args.lr_schedule", "constant"]
     documented = " ".join(variant).replace(str(path), "/your/maskrcnn_coco.pth")
@@ -406,5 +407,6 @@ def test_table3_config_trains_one_step_from_a_resnet50_file(tmp_path: Path) -> N
     metrics = cli.trainer.callback_metrics
     assert bool(metrics["train/loss"].isfinite())
     # the step moved the trained weights; frozen norms stay the file's
-    assert not torch.equal(net.backbone.body["layer3"][0].conv1.weight, state["layer3.0.conv1.weight"])
-    assert torch.equal(net.backbone.body["layer3"][0].bn1.running_var, state["layer3.0.bn1.running_var"])
+    layer3 = net.backbone.resnet_parts()["layer3"]
+    assert not torch.equal(layer3[0].conv1.weight, state["layer3.0.conv1.weight"])
+    assert torch.equal(layer3[0].bn1.running_var, state["layer3.0.bn1.running_var"])
