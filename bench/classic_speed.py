@@ -51,6 +51,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"classic_speed: error: {args.video}: cannot open the video", file=sys.stderr)
         return 2
     frames = []
+    cpu0 = time.process_time()
     t0 = time.perf_counter()
     while args.frames is None or len(frames) < args.frames:
         ok, bgr = cap.read()
@@ -58,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
             break
         frames.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
     decode = time.perf_counter() - t0
+    cpu_decode = time.process_time() - cpu0
     cap.release()
     if not frames:
         print(f"classic_speed: error: {args.video}: no frames", file=sys.stderr)
@@ -92,6 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     # CPU time of this process: what the stages cost when other programs share the cores.
     cpu_tracker = time.process_time() - cpu_start
     writers = {"txt": 0.0, "overlay": 0.0}
+    cpu_writers = time.process_time()
     with tempfile.TemporaryDirectory() as tmp:
         renderer = OverlayRenderer()
         with MotsTxtWriter(Path(tmp) / "v.txt") as txt, OverlayVideoWriter(Path(tmp) / "v.mp4", 25.0, (h, w)) as video:
@@ -103,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
                 writers["txt"] += b - a
                 writers["overlay"] += time.perf_counter() - b
 
+    cpu_writers = time.process_time() - cpu_writers
     n = len(frames)
     track_s = sum(times.values())
     result = {
@@ -114,6 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         "bootstrap_s": bootstrap,
         "fps_tracker": n / track_s,
         "fps_tracker_cpu_time": n / cpu_tracker,
+        "fps_all_cpu_time": n / (cpu_decode + cpu_tracker + cpu_writers),
         "load_average_1min": os.getloadavg()[0],
         "fps_tracker_decode": n / (track_s + decode),
         "fps_with_txt": n / (track_s + decode + writers["txt"]),
@@ -134,7 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  bootstrap   {bootstrap:7.2f} s once ({cfg.background.bootstrap_frames} frames)")
     print(f"frames/s: tracker {result['fps_tracker']:.0f} ({result['fps_tracker_cpu_time']:.0f} by CPU time; "
           f"load average {result['load_average_1min']:.1f}), + decode {result['fps_tracker_decode']:.0f}, "
-          f"+ txt {result['fps_with_txt']:.0f}, + overlay video {result['fps_with_txt_overlay']:.0f}")
+          f"+ txt {result['fps_with_txt']:.0f}, + overlay video {result['fps_with_txt_overlay']:.0f} "
+          f"({result['fps_all_cpu_time']:.0f} by CPU time)")
     print(f"tracks: {result['tracks']} (median length {result['track_length_median']:.0f} frames, "
           f"{result['tracks_over_25_frames']} longer than 25; longest {result['longest_tracks']}); "
           f"background restarts {background.resets}, realignments {background.realignments}")

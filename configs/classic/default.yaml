@@ -22,7 +22,7 @@ classify:                   # pedestrian = small + elongated + upright; everythi
   pedestrian_min_elongation: 1.6  # long / short side of the oriented box
   pedestrian_max_tilt: 30.0       # degrees between the long side and the vertical
 tracker:
-  association: hungarian    # hungarian | jpda
+  association: jpda         # jpda | hungarian (one-to-one on box IoU)
   mean_shift: true          # colour mean-shift cue fused in the EKF (carries targets through merges)
   n_init: 2                 # matched frames in a row before a target is output
   keep_alive: 5             # frames a confirmed target may be missed and keep its id

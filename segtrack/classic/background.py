@@ -11,7 +11,8 @@ learning rate and shadow detection (shadow pixels are dropped). Around it:
 - Global illumination: each frame is mapped back through its per-channel gain and offset
   against the reference image (a robust line fit over a grid of pixels, see :meth:`_gain`),
   so drift, exposure control and a sudden global light change never reach the mixture at
-  all (0 frames to adapt).
+  all (0 frames to adapt). Where the fit is worse than in the bootstrap frames (its median
+  residual larger), the foreground test is widened by the square of the ratio (at most 16x).
 - A frame that is still more than ``realign_fraction`` foreground, and twice the previous
   frame's, is tested for camera shake:
   the reference image, translated by the frame's phase-correlation shift against it, restarts
@@ -57,6 +58,9 @@ class BackgroundModel:
         self.last_gain = np.array([[1.0] * 3, [0.0] * 3], np.float32)  # (gain, offset) per channel
         self.last_fraction = 0.0
         self._previous_fraction = 0.0
+        # Median residual of the light fit: in the bootstrap frames, and in the last frame.
+        self.base_spread = 1.0
+        self.last_spread = 1.0
         self._mog: cv2.BackgroundSubtractorMOG2 | None = None
         h, w = self.model_size
         # A fixed grid of pixels (about 2,000) for the gain estimate.
@@ -81,9 +85,12 @@ class BackgroundModel:
         median = np.median(stack, axis=0)
         if len(small) >= 3:
             # Per-frame gains first, or illumination drift over the clip would count as noise.
+            spreads = []
             for k in range(len(small)):
                 gain = self._gain(stack[k], median)
                 stack[k] = (stack[k] - gain[1]) / gain[0]
+                spreads.append(self.last_spread)
+            self.base_spread = max(0.5, float(np.median(spreads)))
             # A grid of pixels is plenty for one noise level, and the median of all is slow.
             mad = float(np.median(np.abs(stack[:, ::3, ::3] - median[None, ::3, ::3])))
             self.variance = max(_MIN_VARIANCE, (1.4826 * mad) ** 2)
@@ -141,6 +148,10 @@ class BackgroundModel:
                 levels = np.arange(256, dtype=np.float32)[:, None]
                 table = np.clip(np.rint((levels - gain[1][None, :]) / gain[0][None, :]), 0, 255).astype(np.uint8)
                 image = cv2.LUT(small, table.reshape(256, 1, 3))
+            # A fit worse than in the bootstrap frames (an exposure change the line only
+            # approximates) leaves residuals all over the frame: widen the test by as much.
+            widen = min(16.0, max(1.0, (self.last_spread / self.base_spread) ** 2))
+            self._mog.setVarThreshold(self.cfg.var_threshold * widen)
         out = self._mog.apply(image, learningRate=float(self.cfg.learning_rate))
         fg = out == 255
         self.last_fraction = float(fg.mean())
@@ -206,6 +217,8 @@ class BackgroundModel:
         b = reference[self._grid].reshape(-1, 3).astype(np.float64)
         out = np.zeros((2, 3))
         out[0] = 1.0
+        spreads = []
+        self.last_spread = self.base_spread
         for c in range(3):
             x, y = b[:, c], a[:, c]
             if x.std() < 2.0:
@@ -222,10 +235,14 @@ class BackgroundModel:
                 g = float(((xk - xk.mean()) * (yk - yk.mean())).mean() / var)
                 o = float(yk.mean() - g * xk.mean())
                 residual = np.abs(y - g * x - o)
-                keep = residual <= 3.0 * 1.4826 * float(np.median(residual)) + 1e-6
+                spread = float(np.median(residual))
+                keep = residual <= 3.0 * 1.4826 * spread + 1e-6
             # A line that fits only a minority, or an implausible gain, is not a light change of
             # this view (the camera moved, or sees another scene): leave the frame as it is.
             if keep.mean() < 0.5 or not 0.2 <= g <= 5.0:
                 return np.array([[1.0] * 3, [0.0] * 3], np.float32)
             out[:, c] = (g, o)
+            spreads.append(spread)
+        if spreads:
+            self.last_spread = float(np.median(spreads))
         return out.astype(np.float32)

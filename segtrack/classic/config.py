@@ -66,7 +66,7 @@ class ClassifyConfig:
 class TrackerSettings:
     """Association, filter and track life cycle."""
 
-    association: str = "hungarian"  # hungarian | jpda
+    association: str = "jpda"  # jpda | hungarian
     mean_shift: bool = True  # a colour-histogram mean-shift measurement beside the blob's
     n_init: int = 2  # consecutive matched frames before a track is output
     keep_alive: int = 5  # frames a confirmed track may go unmatched and keep its id
