@@ -26,6 +26,7 @@ from segtrack.tracking import (
     encode_crop,
     make_disjoint,
     make_disjoint_crops,
+    overlapping_pairs,
     mask_iou,
     tracked_to_mots,
     xyxy_to_xyah,
@@ -235,3 +236,14 @@ def test_detections_with_crops_pickle(protocol: int) -> None:
     back = pickle.loads(pickle.dumps(dets, protocol=protocol))
     np.testing.assert_array_equal(back.masks, masks)
     assert back.crops[0].box == (2, 1, 4, 3) and back.crops[1].area == 1 and (back.height, back.width) == (5, 6)
+
+
+def test_overlapping_pairs_python_and_numpy_paths_agree() -> None:
+    rng = np.random.default_rng(6)
+    masks = crops_from_masks(_random_masks(rng, 40, 12, 15))  # 1600 pairs: the NumPy path
+    wide = overlapping_pairs(masks, masks)
+    tiny = [(i, j, *rest) for i in range(40) for (_, j, *rest) in overlapping_pairs([masks[i]], masks)]  # 40 pairs: Python
+    assert wide == tiny and len(wide) > 100
+    for i, j, x1, y1, x2, y2 in wide:
+        a, b = masks[i].box, masks[j].box
+        assert (x1, y1, x2, y2) == (max(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), min(a[3], b[3]))

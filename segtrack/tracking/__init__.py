@@ -9,7 +9,7 @@ NumPy/SciPy only (no torch). See ``docs/architecture.md`` ("Tracker") for the co
 from segtrack.tracking.config import CHI2_95_4DOF, ClassTrackerConfig, TrackerConfig, TrackerConfigError
 from segtrack.tracking.detections import FrameDetections
 from segtrack.tracking.kalman_filter import KalmanFilter, xyah_to_xyxy, xyxy_to_xyah
-from segtrack.tracking.masks import MaskCrop, crops_from_masks, decode_rle, encode_crop, stack_masks
+from segtrack.tracking.masks import MaskCrop, crops_from_masks, decode_rle, encode_crop, overlapping_pairs, stack_masks
 from segtrack.tracking.matching import (
     combined_cost,
     crop_iou,
@@ -50,6 +50,7 @@ __all__ = [
     "matching_cascade",
     "min_cost_matching",
     "object_crop",
+    "overlapping_pairs",
     "stack_masks",
     "tracked_to_mots",
     "xyah_to_xyxy",

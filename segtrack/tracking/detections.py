@@ -147,7 +147,7 @@ class FrameDetections:
         if index.dtype == bool:
             if index.shape != (len(self),):
                 raise ValueError(f"FrameDetections.select: a boolean index must be [N] = [{len(self)}], got shape {tuple(index.shape)}")
-            index = np.flatnonzero(index)
+            return FrameDetections._subset(self, np.flatnonzero(index))  # in range by construction
         index = index.astype(np.int64, copy=False).reshape(-1)
         if index.size and (index.min() < -len(self) or index.max() >= len(self)):
             raise IndexError(f"FrameDetections.select: index out of range for {len(self)} detections: {index.tolist()}")

@@ -165,14 +165,35 @@ def intersecting_pairs(boxes_a: np.ndarray, boxes_b: np.ndarray) -> tuple[np.nda
     return pairs, rects
 
 
+#: Up to this many box pairs a Python loop beats the dozen NumPy calls of :func:`intersecting_pairs`.
+_PYTHON_PAIRS = 256
+
+
+def overlapping_pairs(a: Sequence[MaskCrop], b: Sequence[MaskCrop]) -> list[tuple[int, int, int, int, int, int]]:
+    """``(i, j, x1, y1, x2, y2)`` for every pair of masks ``a[i]``, ``b[j]`` whose tight boxes share
+    a pixel, with the intersection rectangle, in row-major order of ``(i, j)``."""
+    boxes_a = [m.box for m in a]
+    boxes_b = [m.box for m in b]
+    if len(boxes_a) * len(boxes_b) > _PYTHON_PAIRS:
+        pairs, rects = intersecting_pairs(
+            np.array(boxes_a, np.int64).reshape(-1, 4), np.array(boxes_b, np.int64).reshape(-1, 4)
+        )
+        return [(i, j, x1, y1, x2, y2) for (i, j), (x1, y1, x2, y2) in zip(pairs.tolist(), rects.tolist())]
+    out = []
+    for i, (ax1, ay1, ax2, ay2) in enumerate(boxes_a):
+        for j, (bx1, by1, bx2, by2) in enumerate(boxes_b):
+            x1, y1, x2, y2 = max(ax1, bx1), max(ay1, by1), min(ax2, bx2), min(ay2, by2)
+            if x2 > x1 and y2 > y1:
+                out.append((i, j, x1, y1, x2, y2))
+    return out
+
+
 def first_overlap(crops: Sequence[MaskCrop]) -> int | None:
     """Index of the first mask that shares a pixel with an earlier one, or ``None`` if they are disjoint."""
     if len(crops) < 2:
         return None
-    boxes = crop_boxes(crops)
-    pairs, rects = intersecting_pairs(boxes, boxes)
     hits = []
-    for (i, j), (x1, y1, x2, y2) in zip(pairs.tolist(), rects.tolist()):
+    for i, j, x1, y1, x2, y2 in overlapping_pairs(crops, crops):
         if j < i and (crops[i].region(x1, y1, x2, y2) & crops[j].region(x1, y1, x2, y2)).any():
             hits.append(i)
     return min(hits) if hits else None

@@ -11,7 +11,7 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from segtrack.tracking.masks import MaskCrop, crop_boxes, intersecting_pairs
+from segtrack.tracking.masks import MaskCrop, overlapping_pairs
 
 Matches = list[tuple[int, int]]
 AssignmentResult = tuple[Matches, list[int], list[int]]
@@ -91,8 +91,7 @@ def crop_iou(track_masks: Sequence[MaskCrop], detection_masks: Sequence[MaskCrop
         return iou
     if track_masks[0].size != detection_masks[0].size:
         raise ValueError(f"crop_iou: masks of frames {track_masks[0].size} and {detection_masks[0].size}; expected one frame size")
-    pairs, rects = intersecting_pairs(crop_boxes(track_masks), crop_boxes(detection_masks))
-    for (i, j), (x1, y1, x2, y2) in zip(pairs.tolist(), rects.tolist()):
+    for i, j, x1, y1, x2, y2 in overlapping_pairs(track_masks, detection_masks):
         a, b = track_masks[i], detection_masks[j]
         inter = np.count_nonzero(a.region(x1, y1, x2, y2) & b.region(x1, y1, x2, y2))
         union = a.area + b.area - inter

@@ -7,7 +7,7 @@ from typing import Sequence
 import numpy as np
 
 from segtrack.data.mots_objects import IGNORE_ID, MotsObject
-from segtrack.tracking.masks import MaskCrop, crop_boxes, encode_crop, first_overlap, intersecting_pairs
+from segtrack.tracking.masks import MaskCrop, encode_crop, first_overlap, overlapping_pairs
 
 
 class TrackedObject:
@@ -91,14 +91,15 @@ def make_disjoint_crops(masks: Sequence[MaskCrop], scores: np.ndarray) -> list[M
     out = list(masks)
     if n < 2:
         return out
-    pairs, rects = intersecting_pairs(*(2 * (crop_boxes(masks),)))
-    if pairs.size == 0:
+    pairs = [p for p in overlapping_pairs(masks, masks) if p[0] != p[1]]
+    if not pairs:
         return out
     rank = np.empty(n, np.int64)
     rank[np.argsort(-scores, kind="stable")] = np.arange(n)
+    ranks = rank.tolist()
     owned: dict[int, np.ndarray] = {}
-    for (i, j), (x1, y1, x2, y2) in zip(pairs.tolist(), rects.tolist()):
-        if rank[j] >= rank[i]:
+    for i, j, x1, y1, x2, y2 in pairs:
+        if ranks[j] >= ranks[i]:
             continue  # j comes after i: i keeps the pixels they share
         lost = masks[i].region(x1, y1, x2, y2) & masks[j].region(x1, y1, x2, y2)
         if not lost.any():

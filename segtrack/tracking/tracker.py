@@ -121,7 +121,7 @@ class Tracker:
         passes the class's minimum area."""
         scores = detections.scores
         keep = (detections.labels == class_id) & (scores >= min_score) & (scores < below_score) & (areas >= options.min_mask_area)
-        return detections.select(np.flatnonzero(keep))
+        return detections.select(keep)
 
     def _continue_with_low_scores(
         self,
