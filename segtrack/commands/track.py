@@ -3,6 +3,8 @@
 Writes into ``--out``: ``<seq>.txt`` (KITTI MOTS), ``<seq>_overlay.mp4`` (unless ``--no-video``),
 ``instances/<seq>/<frame:06d>.png`` (with ``--png``) and ``summary.json``; the folder appears only
 when the whole run succeeds. See :mod:`segtrack.inference.runner` for the details.
+``--method classic`` runs :func:`segtrack.classic.track_classic_source` instead (a fixed camera,
+no checkpoint; settings in ``--config``) and writes the same outputs.
 """
 
 from __future__ import annotations
@@ -19,13 +21,24 @@ from segtrack.utils.argtypes import image_size
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--checkpoint", required=True, metavar="CKPT", help="segtrack checkpoint (.ckpt) written by training")
+    parser.add_argument("--method", choices=("network", "classic"), default="network", metavar="KIND",
+                        help="network (default): a trained checkpoint; classic: the training-free fixed-camera tracker "
+                        "(background model, blobs, JPDA, mean shift, EKF; no checkpoint, settings in --config)")
+    parser.add_argument("--checkpoint", default=None, metavar="CKPT", help="segtrack checkpoint (.ckpt) written by training (--method network)")
+    parser.add_argument("--config", default=None, metavar="YAML",
+                        help="--method classic: its settings (default: the values of configs/classic/default.yaml)")
     add_run_arguments(parser, network="the checkpoint")
     parser.add_argument("--half", action="store_true", help="float16 autocast (CUDA only)")
     parser.add_argument("--input-size", type=image_size, default=None, metavar="HxW", help="network input size (default: from the checkpoint's config)")
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.method == "classic":
+        return _run_classic(args)
+    if args.checkpoint is None:
+        raise CommandError("--checkpoint is required (or --method classic, which needs none)")
+    if args.config is not None:
+        raise CommandError("--config is the classic tracker's settings (--method classic); the network's tracker takes --tracker")
     from segtrack.inference.runner import report_run, track_source
     from segtrack.pipeline import DEFAULT_WINDOW
     from segtrack.pipeline.checkpoint import CheckpointFile
@@ -47,4 +60,21 @@ def run(args: argparse.Namespace) -> int:
         if isinstance(err, (FileNotFoundError, FileExistsError)):
             raise
         raise CommandError(str(err)) from err
+    return report_run("segtrack track", args.out, args.source, summary, args.strict)
+
+
+def _run_classic(args: argparse.Namespace) -> int:
+    # Lazy, like the network path: declaring the options must stay light.
+    from segtrack.classic import track_classic_source
+    from segtrack.inference.runner import report_run
+
+    network_only = [flag for flag, given in (
+        ("--checkpoint", args.checkpoint is not None), ("--tracker", args.tracker is not None), ("--window", args.window is not None),
+        ("--keep", args.keep is not None), ("--device", args.device != "cpu"), ("--half", args.half),
+        ("--input-size", args.input_size is not None)) if given]
+    if network_only:
+        raise CommandError(f"--method classic takes no {', '.join(network_only)} (network options; its settings are in --config)")
+    summary = track_classic_source(args.source, args.out, args.config, write_png=args.png, write_video=not args.no_video,
+                                   trajectories=args.trajectories, overwrite=args.overwrite, seqmap=args.seqmap,
+                                   progress=not args.quiet, max_frames=args.max_frames)
     return report_run("segtrack track", args.out, args.source, summary, args.strict)
