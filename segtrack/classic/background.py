@@ -1,7 +1,8 @@
 """Stage 1: adaptive background model -> foreground mask.
 
 OpenCV's ``BackgroundSubtractorMOG2`` (Zivkovic's adaptive mixture of Gaussians, the
-Stauffer-Grimson model the seed paper uses with six Gaussians per pixel) with an explicit
+Stauffer-Grimson model that "Combining Multiple Tracking Modalities for Vehicle Tracking in
+Traffic Intersections" uses with six Gaussians per pixel) with an explicit
 learning rate and shadow detection (shadow pixels are dropped). Around it:
 
 - Start: the per-pixel median of the first ``bootstrap_frames`` frames seeds the model

@@ -31,7 +31,7 @@ class ClassicConfigError(ValueError):
 class BackgroundConfig:
     """Adaptive mixture-of-Gaussians background (OpenCV's MOG2, Zivkovic's variant of Stauffer-Grimson)."""
 
-    mixtures: int = 6  # Gaussians per pixel (the seed paper's six)
+    mixtures: int = 6  # Gaussians per pixel (the six of Veeraraghavan and Papanikolopoulos)
     history: int = 500  # frames of OpenCV's default learning rate 1/history (learning_rate < 0)
     var_threshold: float = 9.0  # squared Mahalanobis distance a pixel must exceed to be foreground
     learning_rate: float = 0.005  # per frame; small, so a vehicle that stops stays foreground for a while
@@ -76,7 +76,7 @@ class TrackerSettings:
     absorb_overlap: float = 0.7  # share of a stray region inside a track's predicted box: a fragment of it
     acceleration_std: float = 1.0  # process noise, pixels / frame^2
     blob_std: float = 1.5  # centre noise of a region, pixels, before its area change is added
-    area_change_std: float = 20.0  # pixels of noise per unit relative area change (the seed's R)
+    area_change_std: float = 20.0  # pixels of noise per unit relative area change (the paper's measurement noise)
     mean_shift_std: float = 3.0  # floor of the mean-shift centre noise, pixels
     histogram_bins: int = 8  # per RGB channel
     histogram_update: float = 0.1  # weight of a new appearance in the colour model

@@ -1,4 +1,5 @@
-"""Stage 5: the extended Kalman filter that fuses the cues (the seed paper's Section 2).
+"""Stage 5: the extended Kalman filter that fuses the cues (Section 2 of "Combining Multiple Tracking
+Modalities for Vehicle Tracking in Traffic Intersections").
 
 Each target moves with constant velocity on a plane (the ground plane of the scene when a
 homography is given, else the image plane itself): state ``[X, Y, VX, VY]``. The camera sees the

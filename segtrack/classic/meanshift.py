@@ -1,12 +1,13 @@
 """Stage 4c: the mean-shift colour cue (Comaniciu, Ramesh and Meer, "Kernel-based object tracking").
 
 A target's model is an RGB histogram (``bins`` per channel) of its region's pixels inside the
-central half of its box (the seed paper's choice: the box corners are mostly background),
-weighted against the ring of background around the box (the seed's Eq. 2,
+central half of its box (as in "Combining Multiple Tracking Modalities for Vehicle Tracking in
+Traffic Intersections": the box corners are mostly background),
+weighted against the ring of background around the box (that paper's Eq. 2,
 ``w_u = min(B* / B_u, 1)``), which lowers the colours the target shares with its surroundings.
 Each frame, ``cv2.meanShift`` climbs the back-projection of that model from the predicted window;
 its centre is a position measurement independent of the blob (it still works when two targets'
-regions have merged into one). Its noise (the seed's Section 6): a Gaussian fitted, per axis,
+regions have merged into one). Its noise (that paper's Section 6): a Gaussian fitted, per axis,
 to the Bhattacharyya similarity at the found centre and one box size either side.
 """
 

@@ -155,7 +155,6 @@ def _run_sequence(
                 if cfg.background.bootstrap_frames > 0:
                     background.bootstrap([f.image for f in held])
                 stages["background"] += time.perf_counter() - t0
-                held = []  # the chain holds its own reference; let frames go as they are used
             h, w = frame.size
             t0 = time.perf_counter()
             fg = background.apply(frame.image)

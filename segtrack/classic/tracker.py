@@ -1,4 +1,5 @@
-"""Stage 4: the blob tracker with the mean-shift cue, fused in one EKF per target (seed paper, Sections 3-6).
+"""Stage 4: the blob tracker with the mean-shift cue, fused in one EKF per target (Sections 3-6 of
+"Combining Multiple Tracking Modalities for Vehicle Tracking in Traffic Intersections").
 
 Every frame, :meth:`ClassicTracker.update`:
 
@@ -16,7 +17,7 @@ Every frame, :meth:`ClassicTracker.update`:
    predicted box of a target with a region of its own is part of that target (a region split by
    an occluder), so it does not start a new target;
 5. updates each target's EKF sequentially with its cues: the region's centre (noise grows with
-   the region's relative area change, the seed's Section 6; not for a shared region, whose
+   the region's relative area change, the paper's Section 6; not for a shared region, whose
    centre belongs to no one target) and, with ``mean_shift``, the mean-shift centre of its colour
    model (:mod:`segtrack.classic.meanshift`) - the cue that carries a target through a merge;
 6. starts a tentative target for every remaining region; a target is output (a
