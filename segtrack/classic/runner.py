@@ -155,6 +155,8 @@ def _run_sequence(
                 if cfg.background.bootstrap_frames > 0:
                     background.bootstrap([f.image for f in held])
                 stages["background"] += time.perf_counter() - t0
+                # Rebound, not cleared: the chain still yields them, then lets them go.
+                held = []
             h, w = frame.size
             t0 = time.perf_counter()
             fg = background.apply(frame.image)
