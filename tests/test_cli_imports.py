@@ -52,5 +52,6 @@ def test_track_and_run_exported_share_their_run_options() -> None:
     expected = {"--source", "--out", "--tracker", "--seqmap", "--window", "--keep", "--device", "--png", "--no-video",
                 "--trajectories", "--overwrite", "--max-frames", "--quiet", "--no-progress", "--strict", "-h", "--help"}
     assert shared == expected
-    assert options(track) - shared == {"--checkpoint", "--half", "--input-size", "--method", "--config"}
+    assert options(track) - shared == {"--checkpoint", "--half", "--input-size", "--method", "--config", "--geometry", "--poses",
+                                       "--geometry-config"}
     assert options(runner_parser()) - shared == {"--model"}

@@ -2,7 +2,9 @@
 
 Writes into ``--out``: ``<seq>.txt`` (KITTI MOTS), ``<seq>_overlay.mp4`` (unless ``--no-video``),
 ``instances/<seq>/<frame:06d>.png`` (with ``--png``) and ``summary.json``; the folder appears only
-when the whole run succeeds. See :mod:`segtrack.inference.runner` for the details.
+when the whole run succeeds. ``--geometry CALIB [--poses POSES] [--geometry-config YAML]`` adds
+each track's distance and the driver warnings: ``<seq>_warnings.json``, the sequence's
+``geometry`` in ``summary.json`` and distance labels in the overlay video. See :mod:`segtrack.inference.runner` for the details.
 ``--method classic`` runs :func:`segtrack.classic.track_classic_source` instead (a fixed camera,
 no checkpoint; settings in ``--config``) and writes the same outputs.
 """
@@ -30,6 +32,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser, network="the checkpoint")
     parser.add_argument("--half", action="store_true", help="float16 autocast (CUDA only)")
     parser.add_argument("--input-size", type=image_size, default=None, metavar="HxW", help="network input size (default: from the checkpoint's config)")
+    parser.add_argument("--geometry", default=None, metavar="CALIB",
+                        help="road geometry of the tracks (distance, driver warnings -> <seq>_warnings.json): a camera "
+                        "calibration YAML (Camera.fx/fy/cx/cy/width/height) or a folder of <seq>.yaml, one per sequence")
+    parser.add_argument("--poses", default=None, metavar="POSES",
+                        help="with --geometry: ego poses (one 3x4 camera-to-world line per frame) or a folder of <seq>.txt")
+    parser.add_argument("--geometry-config", default=None, metavar="YAML",
+                        help="with --geometry: its settings (default: the values of configs/geometry/default.yaml)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,10 +48,15 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError("--checkpoint is required (or --method classic, which needs none)")
     if args.config is not None:
         raise CommandError("--config is the classic tracker's settings (--method classic); the network's tracker takes --tracker")
-    from segtrack.inference.runner import report_run, track_source
+    from segtrack.inference.runner import GeometryOptions, report_run, track_source
     from segtrack.pipeline import DEFAULT_WINDOW
     from segtrack.pipeline.checkpoint import CheckpointFile
 
+    if args.geometry is None:
+        given = [flag for flag, value in (("--poses", args.poses), ("--geometry-config", args.geometry_config)) if value is not None]
+        if given:
+            raise CommandError(f"{' and '.join(given)} {'needs' if len(given) == 1 else 'need'} --geometry CALIB")
+    geometry = None if args.geometry is None else GeometryOptions(args.geometry, args.poses, args.geometry_config)
     outputs, stream = run_options(args)
     stream = dataclasses.replace(stream, half=args.half, input_size=args.input_size)
     network = CheckpointFile(args.checkpoint)
@@ -55,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
             raise CommandError(f"--keep {args.keep} must be at most the window length {window} (--window)")
     try:
         summary = track_source(network, args.source, outputs, stream, args.tracker, seqmap=args.seqmap,
-                               max_frames=args.max_frames, progress=not args.quiet)
+                               max_frames=args.max_frames, progress=not args.quiet, geometry=geometry)
     except OSError as err:
         if isinstance(err, (FileNotFoundError, FileExistsError)):
             raise
@@ -74,6 +88,10 @@ def _run_classic(args: argparse.Namespace) -> int:
         ("--input-size", args.input_size is not None)) if given]
     if network_only:
         raise CommandError(f"--method classic takes no {', '.join(network_only)} (network options; its settings are in --config)")
+    geometry_flags = [flag for flag, value in (("--geometry", args.geometry), ("--poses", args.poses),
+                                               ("--geometry-config", args.geometry_config)) if value is not None]
+    if geometry_flags:
+        raise CommandError(f"--method classic takes no {', '.join(geometry_flags)} (road geometry runs with --method network)")
     summary = track_classic_source(args.source, args.out, args.config, write_png=args.png, write_video=not args.no_video,
                                    trajectories=args.trajectories, overwrite=args.overwrite, seqmap=args.seqmap,
                                    progress=not args.quiet, max_frames=args.max_frames)

@@ -16,7 +16,7 @@ from segtrack.utils.lazy import lazy_attributes
 
 __getattr__, __all__ = lazy_attributes(__name__, {
     "segtrack.inference.progress": ("FrameProgress",),
-    "segtrack.inference.runner": ("OutputOptions", "report_run", "track_source"),
+    "segtrack.inference.runner": ("GeometryOptions", "OutputOptions", "report_run", "track_source"),
     "segtrack.inference.sources": (
         "CorruptFrame", "Frame", "FrameSource", "ImageFolderSource", "SourceError", "VideoSource", "open_sources",
         "sources_to_run",

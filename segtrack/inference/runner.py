@@ -12,6 +12,13 @@ sequence of the source (see :mod:`segtrack.inference.sources`) it
 
 At most one window of frames is held, so memory stays flat however long the video is.
 
+With :class:`GeometryOptions` (``segtrack track --geometry CALIB [--poses POSES]``) each tracked
+frame also goes through a :class:`segtrack.geometry.stage.GeometryStage` (one per sequence):
+distance, 3D position and driver warnings of every tracked mask, written to
+``<seq>_warnings.json``, summarised under the sequence's ``"geometry"`` in ``summary.json`` and
+drawn on the overlay video. Calibration, poses and config are read and checked before the
+network loads; frames of another size than the calibration's stop the run with both sizes.
+
 Input size and windows: see :mod:`segtrack.pipeline.streaming`. The window defaults to the one
 the checkpoint was trained with (recorded in it), else 8 frames; ``keep`` and the emitted band's
 offset follow the temporal module. Outputs are always written at the source resolution.
@@ -29,7 +36,10 @@ out; ``summary.json`` lists them. The whole output folder is built with
                              "tracks": {"car": int, "pedestrian": int}, "objects": int,
                              "skipped_frames": [{"index": int, "reason": str}], "frames_lost": int,
                              "ended_early": {"last_frame_read": int, "expected": int, "lost": int} | null,
-                             "outputs": {...}}},
+                             "outputs": {...},
+                             "geometry": {"calib": str, "poses": str | null,
+                                          "closest_distance": {"<track id>": float},
+                                          "warning_events": {"<kind>": int}}}},
      "window": int, "keep": int, "offset": int, "mask_threshold": float, "device": str, "half": bool,
      "checkpoint": str | null, "model": {"temporal": str, "backbone_depth": int, ...},
      "tracker": {...}}
@@ -40,7 +50,8 @@ frames per second of network time (overlapping windows make it lower than the pe
 was not (the skipped ones plus, for a video whose decoding stopped before its announced length,
 the ``ended_early.lost`` frames after ``ended_early.last_frame_read``), so ``frames + frames_lost
 == frames_expected`` whenever the source announces its length. ``ended_early`` is ``null`` unless
-the sequence stopped early (see :class:`segtrack.inference.sources.EarlyEnd`).
+the sequence stopped early (see :class:`segtrack.inference.sources.EarlyEnd`). ``geometry`` (and
+``outputs.warnings``) appear only with :class:`GeometryOptions`.
 """
 
 from __future__ import annotations
@@ -56,8 +67,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
+import cv2
+import numpy as np
+
 from segtrack.data.mots_objects import CAR, CLASS_NAMES, PEDESTRIAN
 from segtrack.data.seqmap import SeqmapEntry, write_seqmap
+from segtrack.geometry.calib import CameraIntrinsics, read_calib
+from segtrack.geometry.config import GeometryConfig
+from segtrack.geometry.draw import draw_geometry
+from segtrack.geometry.poses import read_poses
+from segtrack.geometry.stage import GeometryStage, ObjectGeometry
 from segtrack.inference.progress import FrameProgress
 from segtrack.inference.sources import CorruptFrame, EarlyEnd, FrameSource, sources_to_run
 from segtrack.inference.writers import MotsTxtWriter, OverlayRenderer, OverlayVideoWriter, PngInstanceWriter
@@ -70,7 +89,7 @@ from segtrack.pipeline import (
     resolve_tracker_config,
     stream_detections,
 )
-from segtrack.tracking import Tracker, TrackerConfig
+from segtrack.tracking import TrackedObject, Tracker, TrackerConfig
 from segtrack.utils.atomic import atomic_directory, atomic_write_text, check_outside_inputs, check_replaceable_folder
 from segtrack.utils.memory import map_large_buffers
 
@@ -95,6 +114,31 @@ class OutputOptions:
     overwrite: bool = False
 
 
+@dataclass(frozen=True)
+class GeometryOptions:
+    """Road geometry of the tracks: ``calib`` is a calibration file (one camera for every
+    sequence) or a folder of ``<seq>.yaml`` (the KITTI tracking layout); ``poses`` likewise a pose
+    file or a folder of ``<seq>.txt`` (world positions; optional); ``config`` a geometry YAML
+    (default: the values of ``configs/geometry/default.yaml``)."""
+
+    calib: str | os.PathLike
+    poses: str | os.PathLike | None = None
+    config: str | os.PathLike | None = None
+
+    def paths(self) -> list[str | os.PathLike]:
+        return [p for p in (self.calib, self.poses, self.config) if p is not None]
+
+
+@dataclass(frozen=True)
+class SequenceGeometryFiles:
+    """What one sequence's geometry stage is built from (read and checked before the run)."""
+
+    calib_path: Path
+    camera: CameraIntrinsics
+    poses_path: Path | None
+    poses: np.ndarray | None
+
+
 def track_source(
     network: NetworkSource,
     source: str | os.PathLike | Sequence[FrameSource],
@@ -105,6 +149,7 @@ def track_source(
     seqmap: str | os.PathLike | None = None,
     max_frames: int | None = None,
     progress: bool = True,
+    geometry: GeometryOptions | None = None,
 ) -> dict[str, Any]:
     """Run ``network`` + tracker over every sequence of ``source``; write what ``outputs`` asks.
 
@@ -123,6 +168,8 @@ def track_source(
             R-CNN's values, as in ``configs/tracker/default.yaml``).
         max_frames: read at most this many frames of each sequence.
         progress: draw a progress bar per sequence on stderr (warnings are printed either way).
+        geometry: road geometry of the tracks (:class:`GeometryOptions`), or ``None`` (no
+            geometry; the outputs are then exactly those of a run without it).
 
     Returns the summary dict also written to ``outputs.folder/summary.json``.
     Raises ``FileExistsError``, ``FileNotFoundError``, ``ValueError`` (bad sources, checkpoints,
@@ -132,11 +179,17 @@ def track_source(
     # Refused before any work: an output over one of the inputs, or over something segtrack did
     # not write (see segtrack.utils.atomic).
     tracker_file = [tracker_config] if isinstance(tracker_config, (str, os.PathLike)) else []
-    inputs = [*_input_paths(source), seqmap, network.path, *tracker_file]
+    inputs = [*_input_paths(source), seqmap, network.path, *tracker_file, *(geometry.paths() if geometry else [])]
     check_outside_inputs(out_path, inputs)
     check_replaceable_folder(out_path, outputs.overwrite)
     stream.check()
     sources = sources_to_run(source, seqmap, max_frames)
+    geometry_config: GeometryConfig | None = None
+    geometry_files: dict[str, SequenceGeometryFiles] = {}
+    if geometry is not None:
+        # Every file read now, so that a missing or bad one stops the run before the network loads.
+        geometry_config = GeometryConfig() if geometry.config is None else GeometryConfig.from_yaml(geometry.config)
+        geometry_files = {src.name: sequence_geometry_files(geometry, src.name) for src in sources}
     loaded = network.load()
     tracker_cfg = resolve_tracker_config(tracker_config, loaded.recorded_tracker)
     settings = stream.settings(loaded)
@@ -160,8 +213,12 @@ def track_source(
     }
     with atomic_directory(out_path, overwrite=outputs.overwrite, inputs=inputs) as tmp:
         for src in sources:
+            stage = None
+            if geometry_config is not None:
+                files = geometry_files[src.name]
+                stage = GeometryStage(geometry_config, files.camera, files.poses)
             seq = _run_sequence(LoadedNetwork(net, loaded.config), src, tmp, outputs, tracker_cfg, settings, stream,
-                                progress)
+                                progress, stage, geometry_files.get(src.name))
             summary["sequences"][src.name] = seq
             summary["frames"] += seq["frames"]
             for name in ("car", "pedestrian"):
@@ -202,6 +259,42 @@ def report_run(prog: str, out: str | os.PathLike, source: str | os.PathLike, sum
     return 0
 
 
+def sequence_geometry_files(options: GeometryOptions, sequence: str) -> SequenceGeometryFiles:
+    """The calibration (and poses) of ``sequence``: the file itself, or ``<folder>/<sequence>.yaml``
+    (``.txt`` for poses); raises ``FileNotFoundError`` naming the folder and the sequence, or the
+    readers' errors (file and field)."""
+    calib_path = _sequence_file(options.calib, sequence, ".yaml", "calibration", "--geometry")
+    poses_path = None if options.poses is None else _sequence_file(options.poses, sequence, ".txt", "pose file", "--poses")
+    return SequenceGeometryFiles(
+        calib_path, read_calib(calib_path), poses_path, None if poses_path is None else read_poses(poses_path)
+    )
+
+
+def _sequence_file(path: str | os.PathLike, sequence: str, suffix: str, what: str, flag: str) -> Path:
+    path = Path(path)
+    if not path.is_dir():
+        return path  # a single file, for every sequence (its reader says if it is missing)
+    candidate = path / f"{sequence}{suffix}"
+    if not candidate.is_file():
+        raise FileNotFoundError(f"{path}: no {what} for sequence {sequence} ({flag} folder; expected {candidate.name})")
+    return candidate
+
+
+def geometry_frame(
+    stage: GeometryStage, frame: int, tracked: Sequence[TrackedObject], size: tuple[int, int]
+) -> tuple[list[ObjectGeometry], np.ndarray, list[int]]:
+    """One tracked frame through the geometry stage: ``(objects, masks [N, H, W], track ids)``.
+
+    ``size`` is the frame's ``(H, W)``; the masks are the objects' full-frame masks, the classes
+    their names (``car``, ``pedestrian``; the stage leaves other classes out).
+    """
+    h, w = size
+    ids = [int(obj.track_id) for obj in tracked]
+    names = [CLASS_NAMES.get(int(obj.class_id), str(obj.class_id)) for obj in tracked]
+    masks = np.stack([obj.mask for obj in tracked]) if tracked else np.zeros((0, h, w), bool)
+    return stage.process(frame, ids, names, masks), masks, ids
+
+
 def _input_paths(source: str | os.PathLike | Sequence[FrameSource]) -> list[str | os.PathLike]:
     """The paths a source reads (one path, or each ``FrameSource``'s)."""
     if isinstance(source, (str, os.PathLike)):
@@ -223,6 +316,8 @@ def _run_sequence(
     settings: StreamSettings,
     stream: StreamOptions,
     show_progress: bool,
+    stage: GeometryStage | None = None,
+    geometry_files: SequenceGeometryFiles | None = None,
 ) -> dict[str, Any]:
     # Frame-sized buffers must not fragment the heap, or peak memory grows with the video's
     # length (see segtrack.utils.memory).
@@ -246,6 +341,8 @@ def _run_sequence(
         files["png"] = f"instances/{src.name}"
     if outputs.video:
         files["video"] = f"{src.name}_overlay.mp4"
+    if stage is not None:
+        files["warnings"] = f"{src.name}_warnings.json"
 
     with ExitStack() as stack:
         stack.callback(bar.close)
@@ -258,7 +355,19 @@ def _run_sequence(
             stream.half, stream.input_size, settings.mask_threshold, info,
         ):
             h, w = frame.size
+            if stage is not None and (w, h) != (stage.camera.width, stage.camera.height):
+                calib = geometry_files.calib_path if geometry_files is not None else "the calibration"
+                raise ValueError(
+                    f"{calib}: the calibration is for {stage.camera.width}x{stage.camera.height} images but the frames "
+                    f"of {src.path} are {w}x{h} (width x height)"
+                )
             tracked = tracker.update(dets)
+            objects: list[ObjectGeometry] = []
+            if stage is not None:
+                if stage.poses is not None and frame.index >= len(stage.poses) and geometry_files is not None:
+                    raise ValueError(f"{geometry_files.poses_path}: {len(stage.poses)} poses (one per frame) but "
+                                     f"{src.path} has a frame {frame.index}")
+                objects, masks, ids = geometry_frame(stage, frame.index, tracked, (h, w))
             objects_written += txt.write_frame(frame.index, tracked, h, w)
             for obj in tracked:
                 track_ids.setdefault(int(obj.class_id), set()).add(int(obj.track_id))
@@ -267,14 +376,22 @@ def _run_sequence(
             if outputs.video:
                 if video is None:
                     video = stack.enter_context(OverlayVideoWriter(out / files["video"], src.fps, (h, w)))
-                video.write(renderer.render(frame.image, tracked))
+                image = renderer.render(frame.image, tracked)
+                if objects:
+                    # draw_geometry's colours are BGR, the overlay frames RGB.
+                    bgr = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+                    draw_geometry(bgr, masks, objects, ids)
+                    image = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+                video.write(image)
             frames_done += 1
             if first_frame is None:
                 first_frame = frame.index
             last_frame = frame.index
             bar.update()
+        if stage is not None:
+            stage.write_warnings(out / files["warnings"], src.name)
     elapsed = time.perf_counter() - started
-    return {
+    result: dict[str, Any] = {
         "frames": frames_done,
         "first_frame": first_frame,
         "last_frame": last_frame,
@@ -290,4 +407,11 @@ def _run_sequence(
         "ended_early": src.ended_early._asdict() if src.ended_early is not None else None,
         "outputs": files,
     }
+    if stage is not None and geometry_files is not None:
+        result["geometry"] = {
+            "calib": str(geometry_files.calib_path),
+            "poses": None if geometry_files.poses_path is None else str(geometry_files.poses_path),
+            **stage.summary(),
+        }
+    return result
 
