@@ -46,6 +46,7 @@ model:
       temporal_hidden: 8     # ConvLSTM channels: the one at P2 (32x64) is the costliest layer; 8 train
                              # faster than 16 and scored higher in the same time
       temporal_weight: 0.8
+      stream_overlap: 0      # windows do not overlap: each frame passes the network once (as cfg6-cfg9)
       association_source: mask
       embedding_dim: 128
       anchor_sizes: [8, 16, 32, 64, 128]   # one per FPN level (P2..P6)

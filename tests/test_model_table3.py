@@ -55,12 +55,15 @@ def test_streaming_overlap_of_the_shipped_configs() -> None:
     assert default_keep(TABLE3_CONFIGS["cfg9"].replace(stream_overlap=20), 8) == (1, 0)
 
 
-def test_demo_streaming_is_unchanged() -> None:
-    # configs/demo.yaml sets no stream_overlap: a demo checkpoint keeps the bilstm rule (T/2)
+def test_demo_streams_without_overlap() -> None:
+    # configs/demo.yaml, like cfg6-cfg9, sets stream_overlap 0: every frame passes the network once
     data = yaml.safe_load((REPO / "configs" / "demo.yaml").read_text())
     cfg = ModelConfig.from_dict(data["model"]["init_args"]["network"])
-    assert cfg.stream_overlap is None
-    assert default_keep(cfg, data["data"]["init_args"]["window"]) == (2, 0)
+    window = data["data"]["init_args"]["window"]
+    assert cfg.stream_overlap == 0
+    assert default_keep(cfg, window) == (window, 0)
+    # without the setting a Bi-ConvLSTM checkpoint keeps the old rule (T/2): old demo checkpoints stream as before
+    assert default_keep(ModelConfig.from_dict({**data["model"]["init_args"]["network"], "stream_overlap": None}), window) == (window // 2, 0)
 
 
 @pytest.mark.parametrize("bad", [-1, True])
