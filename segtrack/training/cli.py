@@ -81,6 +81,14 @@ class CheckpointDirConfigSaver(SaveConfigCallback):
         kwargs["save_to_log_dir"] = False
         super().__init__(parser, config, **kwargs)
 
+    def setup(self, trainer: Trainer, pl_module: LightningModule, stage: str) -> None:
+        # Written at fit start instead: in setup the file would land before ModelCheckpoint looks
+        # at its folder, which then warns on every fresh run that the folder "is not empty".
+        pass
+
+    def on_fit_start(self, trainer: Trainer, pl_module: LightningModule) -> None:
+        super().setup(trainer, pl_module, "fit")
+
     def save_config(self, trainer: Trainer, pl_module: LightningModule, stage: str) -> None:
         ckpt = trainer.checkpoint_callback
         dirpath = getattr(ckpt, "dirpath", None)
