@@ -34,7 +34,7 @@ from segtrack.classic.config import ClassicConfig
 from segtrack.classic.tracker import ClassicTracker
 from segtrack.data import CAR, CLASS_NAMES, PEDESTRIAN
 from segtrack.data.seqmap import SeqmapEntry, write_seqmap
-from segtrack.inference.sources import CorruptFrame, FrameSource, open_sources
+from segtrack.inference.sources import CorruptFrame, FrameSource, sources_to_run
 from segtrack.inference.writers import MotsTxtWriter, OverlayRenderer, OverlayVideoWriter, PngInstanceWriter
 from segtrack.utils.atomic import atomic_directory, atomic_write_text, check_outside_inputs, check_replaceable_folder
 
@@ -77,12 +77,7 @@ def track_classic_source(
     check_outside_inputs(out_path, inputs)
     check_replaceable_folder(out_path, overwrite)
     cfg = resolve_config(config)
-    sources = list(source) if isinstance(source, (list, tuple)) else open_sources(source, seqmap, max_frames)
-    if not sources:
-        raise ValueError(f"{source}: no sequences to run")
-    names = [s.name for s in sources]
-    if len(set(names)) != len(names):
-        raise ValueError(f"{source}: sequence names repeat ({names}); each needs its own <seq>.txt")
+    sources = sources_to_run(source, seqmap, max_frames)
     started = time.perf_counter()
     summary: dict[str, Any] = {
         "method": "classic",
