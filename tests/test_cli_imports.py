@@ -53,5 +53,5 @@ def test_track_and_run_exported_share_their_run_options() -> None:
                 "--trajectories", "--overwrite", "--max-frames", "--quiet", "--no-progress", "--strict", "-h", "--help"}
     assert shared == expected
     assert options(track) - shared == {"--checkpoint", "--half", "--input-size", "--method", "--config", "--geometry", "--poses",
-                                       "--geometry-config"}
+                                       "--geometry-config", "--right-source"}
     assert options(runner_parser()) - shared == {"--model"}

@@ -85,7 +85,7 @@ def test_geometry_run_writes_warnings_and_summary(tmp_path: Path, calib_dir: Pat
     )
     s = summary["sequences"][SEQ]
     assert s["outputs"]["warnings"] == f"{SEQ}_warnings.json"
-    assert set(s["geometry"]) == {"calib", "poses", "closest_distance", "warning_events"}
+    assert set(s["geometry"]) == {"calib", "poses", "right_source", "closest_distance", "warning_events"}
     assert s["geometry"]["calib"] == str(calib_dir / f"{SEQ}.yaml")
     assert s["geometry"]["poses"] == str(TRACKING / "poses" / f"{SEQ}.txt")
     # One track. The distance is that of the box centre, contact_offset (1.5 m) behind the lowest
@@ -139,7 +139,7 @@ def test_cli_tiny_network_with_geometry(tmp_path: Path, calib_dir: Path) -> None
     assert rc == 0
     summary = json.loads((out / "summary.json").read_text())
     geo = summary["sequences"][SEQ]["geometry"]
-    assert geo["poses"] is None and set(geo) == {"calib", "poses", "closest_distance", "warning_events"}
+    assert geo["poses"] is None and set(geo) == {"calib", "poses", "right_source", "closest_distance", "warning_events"}
     # an untrained network may track nothing: the file is there either way, listing what it found
     warnings = json.loads((out / f"{SEQ}_warnings.json").read_text())
     assert warnings["sequence"] == SEQ and isinstance(warnings["warnings"], list)
@@ -204,6 +204,71 @@ def test_too_few_poses_names_the_pose_file(tmp_path: Path, calib_dir: Path) -> N
         track_source(LoadedNetwork(BrightBlobNet(), FakeConfig(min_size=74, max_size=245)), seq, OutputOptions(tmp_path / "out"),
                      StreamOptions(window=3), LOW_TRACKER, progress=False,
                      geometry=GeometryOptions(calib_dir / f"{SEQ}.yaml", poses=poses))
+    assert not (tmp_path / "out").exists()
+
+
+def write_stereo_pair(left_dir: Path, right_dir: Path, camera, frames: int, box_disparity: int) -> tuple[int, int, int, int]:
+    """Textured pairs at the calibrated size: a dark road-like background at disparity 12 and a
+    bright car-sized box at ``box_disparity`` (a scene point at left column x is at x - d in the
+    right image). Returns the box."""
+    rng = np.random.default_rng(0)
+    h, w = camera.height, camera.width
+    background = cv2.GaussianBlur(rng.integers(0, 110, (h, w + 64)).astype(np.uint8), (3, 3), 0)
+    texture = cv2.GaussianBlur(rng.integers(150, 256, (h, w + 64)).astype(np.uint8), (3, 3), 0)
+    x1, y1, x2, y2 = car_box(camera, 10.0)
+    box = np.zeros((h, w), bool)
+    box[y1:y2, x1:x2] = True
+    left = np.where(box, texture[:, :w], background[:, :w])
+    right = np.empty_like(left)
+    cols = np.arange(w)
+    for y in range(h):
+        from_box = box[y, np.clip(cols + box_disparity, 0, w - 1)] & (cols + box_disparity < w)
+        right[y] = np.where(from_box, texture[y, np.clip(cols + box_disparity, 0, w + 63)], background[y, cols + 12])
+    for folder, image in ((left_dir, left), (right_dir, right)):
+        folder.mkdir(parents=True)
+        for i in range(frames):
+            assert cv2.imwrite(str(folder / f"{i:06d}.png"), cv2.cvtColor(image, cv2.COLOR_GRAY2BGR))
+    return x1, y1, x2, y2
+
+
+def test_right_source_gives_stereo_depth(tmp_path: Path, calib_dir: Path) -> None:
+    camera = read_calib(calib_dir / f"{SEQ}.yaml")
+    root = tmp_path / "ds"
+    write_stereo_pair(root / "image_02" / SEQ, root / "image_03" / SEQ, camera, 4, box_disparity=40)
+    net = LoadedNetwork(BrightBlobNet(), FakeConfig(min_size=74, max_size=245))
+    runs = {}
+    for name, right in (("mono", None), ("stereo", root)):
+        summary = track_source(net, root, OutputOptions(tmp_path / name, video=False), StreamOptions(window=4), LOW_TRACKER,
+                               progress=False, geometry=GeometryOptions(calib_dir, right=right))
+        runs[name] = summary["sequences"][SEQ]["geometry"]
+    assert runs["stereo"]["right_source"] == str(root / "image_03" / SEQ) and runs["mono"]["right_source"] is None
+    # stereo: fx * baseline / 40 px = 379.78 / 40 = 9.49 m; the box's size alone says about 11.5 m
+    assert runs["stereo"]["closest_distance"]["1"] == pytest.approx(camera.fx * camera.baseline / 40, rel=0.02)
+    assert runs["mono"]["closest_distance"]["1"] > 10.5
+
+
+def test_right_source_errors(tmp_path: Path, calib_dir: Path) -> None:
+    camera = read_calib(calib_dir / f"{SEQ}.yaml")
+    root = tmp_path / "ds"
+    write_approaching_car(root / "image_02" / SEQ, camera, [15.0, 14.0])
+    (root / "image_03").mkdir()
+    with pytest.raises(FileNotFoundError, match=rf"image_03: no right images for sequence {SEQ}"):
+        track_source(MustNotLoad(), root, OutputOptions(tmp_path / "out"), progress=False,
+                     geometry=GeometryOptions(calib_dir, right=root))
+    mono = tmp_path / "mono.yaml"
+    mono.write_text((calib_dir / f"{SEQ}.yaml").read_text().replace("Camera.bf: 379.7842", ""))
+    right = write_approaching_car(tmp_path / "right", camera, [15.0, 14.0])
+    with pytest.raises(ValueError, match=rf"{mono}: Camera.bf: missing; --right-source needs the stereo baseline"):
+        track_source(MustNotLoad(), root / "image_02" / SEQ, OutputOptions(tmp_path / "out"), progress=False,
+                     geometry=GeometryOptions(mono, right=right))
+    small = tmp_path / "small"
+    small.mkdir()
+    for i in range(2):
+        assert cv2.imwrite(str(small / f"{i:06d}.png"), np.zeros((60, 90, 3), np.uint8))
+    with pytest.raises(ValueError, match=r"small: right frame 0 is 90x60 but the left one is 1224x370"):
+        track_source(LoadedNetwork(BrightBlobNet(), FakeConfig(min_size=74, max_size=245)), root / "image_02" / SEQ,
+                     OutputOptions(tmp_path / "out"), StreamOptions(window=2), LOW_TRACKER, progress=False,
+                     geometry=GeometryOptions(calib_dir / f"{SEQ}.yaml", right=small))
     assert not (tmp_path / "out").exists()
 
 

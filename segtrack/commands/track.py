@@ -2,7 +2,7 @@
 
 Writes into ``--out``: ``<seq>.txt`` (KITTI MOTS), ``<seq>_overlay.mp4`` (unless ``--no-video``),
 ``instances/<seq>/<frame:06d>.png`` (with ``--png``) and ``summary.json``; the folder appears only
-when the whole run succeeds. ``--geometry CALIB [--poses POSES] [--geometry-config YAML]`` adds
+when the whole run succeeds. ``--geometry CALIB [--poses POSES] [--geometry-config YAML] [--right-source PATH]`` adds
 each track's distance and the driver warnings: ``<seq>_warnings.json``, the sequence's
 ``geometry`` in ``summary.json`` and distance labels in the overlay video. See :mod:`segtrack.inference.runner` for the details.
 ``--method classic`` runs :func:`segtrack.classic.track_classic_source` instead (a fixed camera,
@@ -39,6 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="with --geometry: ego poses (one 3x4 camera-to-world line per frame) or a folder of <seq>.txt")
     parser.add_argument("--geometry-config", default=None, metavar="YAML",
                         help="with --geometry: its settings (default: the values of configs/geometry/default.yaml)")
+    parser.add_argument("--right-source", default=None, metavar="PATH",
+                        help="with --geometry: the right camera for stereo depth (needs Camera.bf in the calibration): a video "
+                        "or image folder beside a single --source, or a dataset root with image_03/<seq>")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -53,10 +56,11 @@ def run(args: argparse.Namespace) -> int:
     from segtrack.pipeline.checkpoint import CheckpointFile
 
     if args.geometry is None:
-        given = [flag for flag, value in (("--poses", args.poses), ("--geometry-config", args.geometry_config)) if value is not None]
+        given = [flag for flag, value in (("--poses", args.poses), ("--geometry-config", args.geometry_config),
+                                          ("--right-source", args.right_source)) if value is not None]
         if given:
             raise CommandError(f"{' and '.join(given)} {'needs' if len(given) == 1 else 'need'} --geometry CALIB")
-    geometry = None if args.geometry is None else GeometryOptions(args.geometry, args.poses, args.geometry_config)
+    geometry = None if args.geometry is None else GeometryOptions(args.geometry, args.poses, args.geometry_config, args.right_source)
     outputs, stream = run_options(args)
     stream = dataclasses.replace(stream, half=args.half, input_size=args.input_size)
     network = CheckpointFile(args.checkpoint)
@@ -89,7 +93,8 @@ def _run_classic(args: argparse.Namespace) -> int:
     if network_only:
         raise CommandError(f"--method classic takes no {', '.join(network_only)} (network options; its settings are in --config)")
     geometry_flags = [flag for flag, value in (("--geometry", args.geometry), ("--poses", args.poses),
-                                               ("--geometry-config", args.geometry_config)) if value is not None]
+                                               ("--geometry-config", args.geometry_config),
+                                               ("--right-source", args.right_source)) if value is not None]
     if geometry_flags:
         raise CommandError(f"--method classic takes no {', '.join(geometry_flags)} (road geometry runs with --method network)")
     summary = track_classic_source(args.source, args.out, args.config, write_png=args.png, write_video=not args.no_video,

@@ -12,11 +12,13 @@ sequence of the source (see :mod:`segtrack.inference.sources`) it
 
 At most one window of frames is held, so memory stays flat however long the video is.
 
-With :class:`GeometryOptions` (``segtrack track --geometry CALIB [--poses POSES]``) each tracked
+With :class:`GeometryOptions` (``segtrack track --geometry CALIB [--poses POSES] [--right-source
+PATH]``) each tracked
 frame also goes through a :class:`segtrack.geometry.stage.GeometryStage` (one per sequence):
 distance, 3D position and driver warnings of every tracked mask, written to
 ``<seq>_warnings.json``, summarised under the sequence's ``"geometry"`` in ``summary.json`` and
-drawn on the overlay video. Calibration, poses and config are read and checked before the
+drawn on the overlay video. With a right camera the depth comes from stereo where the mask has
+valid disparities. Calibration, poses, config and right sources are read and checked before the
 network loads; frames of another size than the calibration's stop the run with both sizes.
 
 Input size and windows: see :mod:`segtrack.pipeline.streaming`. The window defaults to the one
@@ -38,7 +40,7 @@ out; ``summary.json`` lists them. The whole output folder is built with
                              "ended_early": {"last_frame_read": int, "expected": int, "lost": int} | null,
                              "outputs": {...},
                              "geometry": {"calib": str, "poses": str | null,
-                                          "closest_distance": {"<track id>": float},
+                                          "right_source": str | null, "closest_distance": {"<track id>": float},
                                           "warning_events": {"<kind>": int}}}},
      "window": int, "keep": int, "offset": int, "mask_threshold": float, "device": str, "half": bool,
      "checkpoint": str | null, "model": {"temporal": str, "backbone_depth": int, ...},
@@ -77,8 +79,9 @@ from segtrack.geometry.config import GeometryConfig
 from segtrack.geometry.draw import draw_geometry
 from segtrack.geometry.poses import read_poses
 from segtrack.geometry.stage import GeometryStage, ObjectGeometry
+from segtrack.geometry.stereo import StereoMatcher
 from segtrack.inference.progress import FrameProgress
-from segtrack.inference.sources import CorruptFrame, EarlyEnd, FrameSource, sources_to_run
+from segtrack.inference.sources import CorruptFrame, EarlyEnd, Frame, FrameSource, ImageFolderSource, sources_to_run
 from segtrack.inference.writers import MotsTxtWriter, OverlayRenderer, OverlayVideoWriter, PngInstanceWriter
 from segtrack.pipeline import (
     LoadedNetwork,
@@ -119,14 +122,43 @@ class GeometryOptions:
     """Road geometry of the tracks: ``calib`` is a calibration file (one camera for every
     sequence) or a folder of ``<seq>.yaml`` (the KITTI tracking layout); ``poses`` likewise a pose
     file or a folder of ``<seq>.txt`` (world positions; optional); ``config`` a geometry YAML
-    (default: the values of ``configs/geometry/default.yaml``)."""
+    (default: the values of ``configs/geometry/default.yaml``); ``right`` the right camera's
+    frames for stereo depth: a video or image folder beside a single left sequence, or a dataset
+    root whose ``image_03/<seq>`` folders hold them (KITTI); right frames pair with the left ones
+    by frame index."""
 
     calib: str | os.PathLike
     poses: str | os.PathLike | None = None
     config: str | os.PathLike | None = None
+    right: str | os.PathLike | None = None
 
     def paths(self) -> list[str | os.PathLike]:
-        return [p for p in (self.calib, self.poses, self.config) if p is not None]
+        return [p for p in (self.calib, self.poses, self.config, self.right) if p is not None]
+
+
+class RightFrames:
+    """The right camera's frames of one sequence, read in step with the left ones: at most one
+    right frame is held, and frames the left sequence does not reach are read past."""
+
+    def __init__(self, source: FrameSource) -> None:
+        self.source = source
+        self._frames = iter(source)
+        self._frame: Frame | None = None
+
+    def get(self, index: int, size: tuple[int, int]) -> np.ndarray:
+        """The right image of frame ``index`` (``uint8 [H, W, 3]`` RGB); ``size`` is the left ``(H, W)``."""
+        while self._frame is None or self._frame.index < index:
+            self._frame = next(self._frames, None)
+            if self._frame is None:
+                raise ValueError(f"{self.source.path}: the right source ended before frame {index} of the left one")
+        if self._frame.index != index:
+            raise ValueError(f"{self.source.path}: no right frame {index} (missing or skipped), the left sequence has one")
+        if self._frame.size != size:
+            raise ValueError(
+                f"{self.source.path}: right frame {index} is {self._frame.size[1]}x{self._frame.size[0]} but the left one "
+                f"is {size[1]}x{size[0]} (width x height)"
+            )
+        return self._frame.image
 
 
 @dataclass(frozen=True)
@@ -186,10 +218,17 @@ def track_source(
     sources = sources_to_run(source, seqmap, max_frames)
     geometry_config: GeometryConfig | None = None
     geometry_files: dict[str, SequenceGeometryFiles] = {}
+    right_sources: dict[str, FrameSource] = {}
     if geometry is not None:
         # Every file read now, so that a missing or bad one stops the run before the network loads.
         geometry_config = GeometryConfig() if geometry.config is None else GeometryConfig.from_yaml(geometry.config)
         geometry_files = {src.name: sequence_geometry_files(geometry, src.name) for src in sources}
+        if geometry.right is not None:
+            right_sources = right_sources_for(geometry.right, sources, max_frames)
+            for name, files in geometry_files.items():
+                if files.camera.baseline is None:
+                    raise ValueError(f"{files.calib_path}: Camera.bf: missing; --right-source needs the stereo baseline "
+                                     f"times fx (sequence {name})")
     loaded = network.load()
     tracker_cfg = resolve_tracker_config(tracker_config, loaded.recorded_tracker)
     settings = stream.settings(loaded)
@@ -216,9 +255,11 @@ def track_source(
             stage = None
             if geometry_config is not None:
                 files = geometry_files[src.name]
-                stage = GeometryStage(geometry_config, files.camera, files.poses)
+                stereo = StereoMatcher() if src.name in right_sources else None
+                stage = GeometryStage(geometry_config, files.camera, files.poses, stereo)
+            right = RightFrames(right_sources[src.name]) if src.name in right_sources else None
             seq = _run_sequence(LoadedNetwork(net, loaded.config), src, tmp, outputs, tracker_cfg, settings, stream,
-                                progress, stage, geometry_files.get(src.name))
+                                progress, stage, geometry_files.get(src.name), right)
             summary["sequences"][src.name] = seq
             summary["frames"] += seq["frames"]
             for name in ("car", "pedestrian"):
@@ -270,6 +311,26 @@ def sequence_geometry_files(options: GeometryOptions, sequence: str) -> Sequence
     )
 
 
+def right_sources_for(right: str | os.PathLike, left: Sequence[FrameSource], max_frames: int | None) -> dict[str, FrameSource]:
+    """The right camera's source of each left sequence (by name): ``right/image_03/<seq>`` for a
+    dataset root with ``image_03/``, else ``right`` opened as a source (a video or an image
+    folder), which pairs with a single left sequence only."""
+    path = Path(right)
+    if (path / "image_03").is_dir():
+        found: dict[str, FrameSource] = {}
+        for src in left:
+            folder = path / "image_03" / src.name
+            if not folder.is_dir():
+                raise FileNotFoundError(f"{path / 'image_03'}: no right images for sequence {src.name} (--right-source; expected {folder})")
+            found[src.name] = ImageFolderSource(folder, src.name, max_frames=max_frames)
+        return found
+    sources = sources_to_run(path, None, max_frames)
+    if len(sources) != 1 or len(left) != 1:
+        raise ValueError(f"{path}: --right-source pairs one right sequence with one left one (got {len(sources)} right, "
+                         f"{len(left)} left); for a dataset root give one with image_03/<seq>")
+    return {left[0].name: sources[0]}
+
+
 def _sequence_file(path: str | os.PathLike, sequence: str, suffix: str, what: str, flag: str) -> Path:
     path = Path(path)
     if not path.is_dir():
@@ -281,18 +342,20 @@ def _sequence_file(path: str | os.PathLike, sequence: str, suffix: str, what: st
 
 
 def geometry_frame(
-    stage: GeometryStage, frame: int, tracked: Sequence[TrackedObject], size: tuple[int, int]
+    stage: GeometryStage, frame: int, tracked: Sequence[TrackedObject], size: tuple[int, int],
+    left: np.ndarray | None = None, right: np.ndarray | None = None,
 ) -> tuple[list[ObjectGeometry], np.ndarray, list[int]]:
     """One tracked frame through the geometry stage: ``(objects, masks [N, H, W], track ids)``.
 
     ``size`` is the frame's ``(H, W)``; the masks are the objects' full-frame masks, the classes
-    their names (``car``, ``pedestrian``; the stage leaves other classes out).
+    their names (``car``, ``pedestrian``; the stage leaves other classes out); ``left`` and
+    ``right`` the stereo pair for a stage with a matcher.
     """
     h, w = size
     ids = [int(obj.track_id) for obj in tracked]
     names = [CLASS_NAMES.get(int(obj.class_id), str(obj.class_id)) for obj in tracked]
     masks = np.stack([obj.mask for obj in tracked]) if tracked else np.zeros((0, h, w), bool)
-    return stage.process(frame, ids, names, masks), masks, ids
+    return stage.process(frame, ids, names, masks, left, right), masks, ids
 
 
 def _input_paths(source: str | os.PathLike | Sequence[FrameSource]) -> list[str | os.PathLike]:
@@ -318,6 +381,7 @@ def _run_sequence(
     show_progress: bool,
     stage: GeometryStage | None = None,
     geometry_files: SequenceGeometryFiles | None = None,
+    right: RightFrames | None = None,
 ) -> dict[str, Any]:
     # Frame-sized buffers must not fragment the heap, or peak memory grows with the video's
     # length (see segtrack.utils.memory).
@@ -367,7 +431,12 @@ def _run_sequence(
                 if stage.poses is not None and frame.index >= len(stage.poses) and geometry_files is not None:
                     raise ValueError(f"{geometry_files.poses_path}: {len(stage.poses)} poses (one per frame) but "
                                      f"{src.path} has a frame {frame.index}")
-                objects, masks, ids = geometry_frame(stage, frame.index, tracked, (h, w))
+                pair: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
+                if right is not None and tracked:
+                    # SGBM on grey images: the colour cost triples its time for little gain on roads.
+                    pair = (cv2.cvtColor(frame.image, cv2.COLOR_RGB2GRAY),
+                            cv2.cvtColor(right.get(frame.index, (h, w)), cv2.COLOR_RGB2GRAY))
+                objects, masks, ids = geometry_frame(stage, frame.index, tracked, (h, w), *pair)
             objects_written += txt.write_frame(frame.index, tracked, h, w)
             for obj in tracked:
                 track_ids.setdefault(int(obj.class_id), set()).add(int(obj.track_id))
@@ -411,6 +480,7 @@ def _run_sequence(
         result["geometry"] = {
             "calib": str(geometry_files.calib_path),
             "poses": None if geometry_files.poses_path is None else str(geometry_files.poses_path),
+            "right_source": None if right is None else str(right.source.path),
             **stage.summary(),
         }
     return result
