@@ -103,4 +103,5 @@ def test_run_exported_strict(setup: dict, car_video: Path, tmp_path: Path, capsy
 def test_infer_py_passes_strict_through(setup: dict) -> None:
     # infer.py is `segtrack track`: the flag and its help come from the same parser.
     proc = subprocess.run([sys.executable, str(REPO / "infer.py"), "--help"], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0 and "--strict" in proc.stdout and "outputs are still written" in proc.stdout
+    text = " ".join(proc.stdout.split())  # argparse wraps help by the longest option: compare the words
+    assert proc.returncode == 0 and "--strict" in text and "outputs are still written" in text

@@ -79,13 +79,14 @@ def test_validation_metrics_equal_segtrack_track_plus_eval(trained, tmp_path: Pa
 def test_checkpoint_records_the_training_window_and_track_uses_it(trained, tmp_path: Path) -> None:
     root, ckpt, _ = trained
     _, cfg, meta = load_network(ckpt)
-    assert meta["hyper_parameters"][STREAMING_KEY] == {"window": 4, "keep": 2, "offset": 0, "mask_threshold": 0.5,
+    # The demo config streams without overlap (stream_overlap 0): keep = window.
+    assert meta["hyper_parameters"][STREAMING_KEY] == {"window": 4, "keep": 4, "offset": 0, "mask_threshold": 0.5,
                                                       "keep_rule": "temporal"}
     network = LoadedNetwork(*load_network(ckpt))
     summary = track_source(network, root / "image_02" / "0002", OutputOptions(tmp_path / "default", video=False), progress=False)
-    assert (summary["window"], summary["keep"], summary["offset"]) == (4, 2, 0)
+    assert (summary["window"], summary["keep"], summary["offset"]) == (4, 4, 0)
     assert json.loads((tmp_path / "default" / "summary.json").read_text())["window"] == 4
-    # An explicit window still wins, with keep recomputed for it by the temporal rule.
+    # An explicit window still wins, with keep recomputed for it by the same rule (no overlap).
     summary = track_source(network, root / "image_02" / "0002", OutputOptions(tmp_path / "w6", video=False), StreamOptions(window=6),
                            progress=False)
-    assert (summary["window"], summary["keep"]) == (6, 3)
+    assert (summary["window"], summary["keep"]) == (6, 6)
