@@ -278,8 +278,8 @@ def track_source(
 
 def report_run(prog: str, out: str | os.PathLike, source: str | os.PathLike, summary: dict[str, Any], strict: bool) -> int:
     """Print what a run wrote (stdout) and one warning per sequence that ended early (stderr);
-    return the exit status: 1 when ``strict`` and any frame was lost (early end or skipped
-    corrupt frames), else 0."""
+    return 1 (the command's exit code) when ``strict`` and any frame was lost (early end or
+    skipped corrupt frames), else 0."""
     sequences = summary["sequences"]
     skipped = sum(len(s["skipped_frames"]) for s in sequences.values())
     note = f", {skipped} corrupt frame(s) skipped" if skipped else ""
