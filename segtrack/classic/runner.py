@@ -16,7 +16,6 @@ from their median), then every frame goes background -> blobs -> classes -> trac
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
@@ -33,12 +32,11 @@ from segtrack.classic.classify import classify_blobs
 from segtrack.classic.config import ClassicConfig
 from segtrack.classic.tracker import ClassicTracker
 from segtrack.data import CAR, CLASS_NAMES, PEDESTRIAN
-from segtrack.data.seqmap import SeqmapEntry, write_seqmap
+from segtrack.inference.run_summary import add_sequence, finish_run, input_paths
 from segtrack.inference.sources import CorruptFrame, FrameSource, sources_to_run
 from segtrack.inference.writers import MotsTxtWriter, OverlayRenderer, OverlayVideoWriter, PngInstanceWriter
-from segtrack.utils.atomic import atomic_directory, atomic_write_text, check_outside_inputs, check_replaceable_folder
+from segtrack.utils.atomic import atomic_directory, check_outside_inputs, check_replaceable_folder
 
-RUN_SEQMAP = "run.seqmap"
 
 
 def resolve_config(config: ClassicConfig | dict | str | os.PathLike | None) -> ClassicConfig:
@@ -73,7 +71,7 @@ def track_classic_source(
     (bad source, config or option); ``out_dir`` is then left as it was.
     """
     out_path = Path(out_dir)
-    inputs = [*_input_paths(source), seqmap, config if isinstance(config, (str, os.PathLike)) else None]
+    inputs = [*input_paths(source), seqmap, config if isinstance(config, (str, os.PathLike)) else None]
     check_outside_inputs(out_path, inputs)
     check_replaceable_folder(out_path, overwrite)
     cfg = resolve_config(config)
@@ -90,24 +88,9 @@ def track_classic_source(
     with atomic_directory(out_path, overwrite=overwrite, inputs=inputs) as tmp:
         for src in sources:
             seq = _run_sequence(src, tmp, cfg, write_png, write_video, trajectories, progress)
-            summary["sequences"][src.name] = seq
-            summary["frames"] += seq["frames"]
-            for name in ("car", "pedestrian"):
-                summary["tracks"][name] += seq["tracks"][name]
-        elapsed = time.perf_counter() - started
-        summary["fps"] = summary["frames"] / elapsed if elapsed > 0 else 0.0
-        ran = [SeqmapEntry(n, s["first_frame"], s["last_frame"]) for n, s in summary["sequences"].items() if s["first_frame"] is not None]
-        if ran:
-            write_seqmap(tmp / RUN_SEQMAP, ran)
-            summary["seqmap"] = RUN_SEQMAP
-        atomic_write_text(tmp / "summary.json", json.dumps(summary, indent=2) + "\n")
+            add_sequence(summary, src.name, seq)
+        finish_run(tmp, summary, started)
     return summary
-
-
-def _input_paths(source: Any) -> list[str | os.PathLike]:
-    if isinstance(source, (str, os.PathLike)):
-        return [source]
-    return [s.path for s in source if getattr(s, "path", None) is not None]
 
 
 def _run_sequence(

@@ -60,7 +60,6 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-import json
 import os
 import sys
 import time
@@ -73,7 +72,6 @@ import cv2
 import numpy as np
 
 from segtrack.data.mots_objects import CAR, CLASS_NAMES, PEDESTRIAN
-from segtrack.data.seqmap import SeqmapEntry, write_seqmap
 from segtrack.geometry.calib import CameraIntrinsics, read_calib
 from segtrack.geometry.config import GeometryConfig
 from segtrack.geometry.draw import draw_geometry
@@ -81,6 +79,7 @@ from segtrack.geometry.poses import read_poses
 from segtrack.geometry.stage import GeometryStage, ObjectGeometry
 from segtrack.geometry.stereo import StereoMatcher
 from segtrack.inference.progress import FrameProgress
+from segtrack.inference.run_summary import add_sequence, finish_run, input_paths
 from segtrack.inference.sources import CorruptFrame, EarlyEnd, Frame, FrameSource, ImageFolderSource, sources_to_run
 from segtrack.inference.writers import MotsTxtWriter, OverlayRenderer, OverlayVideoWriter, PngInstanceWriter
 from segtrack.pipeline import (
@@ -93,15 +92,11 @@ from segtrack.pipeline import (
     stream_detections,
 )
 from segtrack.tracking import TrackedObject, Tracker, TrackerConfig
-from segtrack.utils.atomic import atomic_directory, atomic_write_text, check_outside_inputs, check_replaceable_folder
+from segtrack.utils.atomic import atomic_directory, check_outside_inputs, check_replaceable_folder
 from segtrack.utils.memory import map_large_buffers
 
 if TYPE_CHECKING:  # the exported-model runner streams without importing the network code
     from segtrack.models.config import ModelConfig
-
-#: The seqmap of the frames a run covered, written beside its ``<seq>.txt`` files.
-RUN_SEQMAP = "run.seqmap"
-
 
 @dataclass(frozen=True)
 class OutputOptions:
@@ -211,7 +206,7 @@ def track_source(
     # Refused before any work: an output over one of the inputs, or over something segtrack did
     # not write (see segtrack.utils.atomic).
     tracker_file = [tracker_config] if isinstance(tracker_config, (str, os.PathLike)) else []
-    inputs = [*_input_paths(source), seqmap, network.path, *tracker_file, *(geometry.paths() if geometry else [])]
+    inputs = [*input_paths(source), seqmap, network.path, *tracker_file, *(geometry.paths() if geometry else [])]
     check_outside_inputs(out_path, inputs)
     check_replaceable_folder(out_path, outputs.overwrite)
     stream.check()
@@ -260,19 +255,8 @@ def track_source(
             right = RightFrames(right_sources[src.name]) if src.name in right_sources else None
             seq = _run_sequence(LoadedNetwork(net, loaded.config), src, tmp, outputs, tracker_cfg, settings, stream,
                                 progress, stage, geometry_files.get(src.name), right)
-            summary["sequences"][src.name] = seq
-            summary["frames"] += seq["frames"]
-            for name in ("car", "pedestrian"):
-                summary["tracks"][name] += seq["tracks"][name]
-        elapsed = time.perf_counter() - started
-        summary["fps"] = summary["frames"] / elapsed if elapsed > 0 else 0.0
-        ran = [SeqmapEntry(name, seq["first_frame"], seq["last_frame"])
-               for name, seq in summary["sequences"].items() if seq["first_frame"] is not None]
-        if ran:
-            # The frames this run covered, for `segtrack eval --seqmap OUT/run.seqmap`.
-            write_seqmap(tmp / RUN_SEQMAP, ran)
-            summary["seqmap"] = RUN_SEQMAP
-        atomic_write_text(tmp / "summary.json", json.dumps(summary, indent=2) + "\n")
+            add_sequence(summary, src.name, seq)
+        finish_run(tmp, summary, started)
     return summary
 
 
@@ -356,13 +340,6 @@ def geometry_frame(
     names = [CLASS_NAMES.get(int(obj.class_id), str(obj.class_id)) for obj in tracked]
     masks = np.stack([obj.mask for obj in tracked]) if tracked else np.zeros((0, h, w), bool)
     return stage.process(frame, ids, names, masks, left, right), masks, ids
-
-
-def _input_paths(source: str | os.PathLike | Sequence[FrameSource]) -> list[str | os.PathLike]:
-    """The paths a source reads (one path, or each ``FrameSource``'s)."""
-    if isinstance(source, (str, os.PathLike)):
-        return [source]
-    return [s.path for s in source if getattr(s, "path", None) is not None]
 
 
 def _model_summary(cfg: ModelConfig) -> dict[str, Any]:
