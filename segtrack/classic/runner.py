@@ -17,14 +17,12 @@ from their median), then every frame goes background -> blobs -> classes -> trac
 from __future__ import annotations
 
 import os
-import sys
 import time
 from contextlib import ExitStack
 from itertools import chain, islice
 from pathlib import Path
 from typing import Any, Sequence
 
-from tqdm import tqdm
 
 from segtrack.classic.background import BackgroundModel
 from segtrack.classic.blobs import extract_blobs
@@ -32,6 +30,7 @@ from segtrack.classic.classify import classify_blobs
 from segtrack.classic.config import ClassicConfig
 from segtrack.classic.tracker import ClassicTracker
 from segtrack.data import CAR, CLASS_NAMES, PEDESTRIAN
+from segtrack.inference.progress import FrameProgress
 from segtrack.inference.run_summary import add_sequence, finish_run, input_paths
 from segtrack.inference.sources import CorruptFrame, FrameSource, sources_to_run
 from segtrack.inference.writers import MotsTxtWriter, OverlayRenderer, OverlayVideoWriter, PngInstanceWriter
@@ -96,11 +95,11 @@ def track_classic_source(
 def _run_sequence(
     src: FrameSource, out: Path, cfg: ClassicConfig, write_png: bool, write_video: bool, trajectories: bool, show_progress: bool
 ) -> dict[str, Any]:
-    bar = tqdm(total=src.expected_frames(), desc=src.name, unit="frame", file=sys.stderr, disable=not show_progress, mininterval=1.0)
+    bar = FrameProgress(src.name, src.expected_frames(), enabled=show_progress)
 
     def on_corrupt(source: FrameSource, item: CorruptFrame) -> None:
         # Warnings are printed with or without the bar.
-        tqdm.write(f"warning: {source.path}: frame {item.index} skipped: {item.reason}", file=sys.stderr)
+        bar.message(f"warning: {source.path}: frame {item.index} skipped: {item.reason}")
 
     src.on_corrupt = on_corrupt
     outputs = {"txt": f"{src.name}.txt"}
