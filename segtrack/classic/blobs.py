@@ -76,19 +76,34 @@ def extract_blobs(foreground: np.ndarray, frame_size: tuple[int, int], cfg: Blob
             crop = cv2.resize(crop, (x1 - x0, y1 - y0), interpolation=cv2.INTER_NEAREST)
             x, y, w, h = x0, y0, x1 - x0, y1 - y0
         region = crop.astype(bool)
-        mask = np.zeros((height, width), bool)
-        mask[y:y + h, x:x + w] = region
-        ys, xs = np.nonzero(region)
-        if ys.size < cfg.min_area:
+        if int(region.sum()) < cfg.min_area:
             continue
-        center = np.array([x + xs.mean() + 0.5, y + ys.mean() + 0.5], np.float32)
-        contours, _ = cv2.findContours(crop, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        points = np.concatenate(contours).reshape(-1, 2) + np.array([x, y])
-        (rcx, rcy), (rw, rh), angle = cv2.minAreaRect(points.astype(np.float32))
-        rect = ((float(rcx) + 0.5, float(rcy) + 0.5), (float(rw) + 1.0, float(rh) + 1.0), float(angle))
-        box = np.array([x + xs.min(), y + ys.min(), x + xs.max() + 1, y + ys.max() + 1], np.float32)
-        blobs.append(Blob(mask=mask, box=box, area=int(ys.size), center=center, rect=rect))
+        blobs.append(_blob(region, x, y, (height, width)))
     return blobs
+
+
+def _blob(region: np.ndarray, x: int, y: int, frame_size: tuple[int, int]) -> Blob:
+    """The blob of ``region`` (``bool`` crop, not empty) whose top-left pixel is ``(x, y)`` in a frame of ``frame_size``."""
+    h, w = region.shape
+    mask = np.zeros(frame_size, bool)
+    mask[y:y + h, x:x + w] = region
+    ys, xs = np.nonzero(region)
+    center = np.array([x + xs.mean() + 0.5, y + ys.mean() + 0.5], np.float32)
+    contours, _ = cv2.findContours(region.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    points = np.concatenate(contours).reshape(-1, 2) + np.array([x, y])
+    (rcx, rcy), (rw, rh), angle = cv2.minAreaRect(points.astype(np.float32))
+    rect = ((float(rcx) + 0.5, float(rcy) + 0.5), (float(rw) + 1.0, float(rh) + 1.0), float(angle))
+    box = np.array([x + xs.min(), y + ys.min(), x + xs.max() + 1, y + ys.max() + 1], np.float32)
+    return Blob(mask=mask, box=box, area=int(ys.size), center=center, rect=rect)
+
+
+def blob_from_mask(mask: np.ndarray) -> Blob:
+    """The blob of a non-empty ``bool [H, W]`` mask at the source size (a part of a region)."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if rows.size == 0:
+        raise ValueError("blob_from_mask: empty mask")
+    y0, y1, x0, x1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+    return _blob(mask[y0:y1, x0:x1], x0, y0, mask.shape[:2])
 
 
 def merge_blobs(parts: list[Blob]) -> Blob:

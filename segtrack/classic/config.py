@@ -54,6 +54,18 @@ class BlobConfig:
 
 
 @dataclass
+class SplitConfig:
+    """A region whose pixels move in two ways is cut in two (see ``segtrack.classic.motion``)."""
+
+    enabled: bool = True  # dense optical flow each frame, and the motion split of large regions
+    min_region_area: int = 200  # smaller regions are never split (source pixels)
+    min_speed_difference: float = 1.0  # pixels / frame (source size) between the two groups' mean motions
+    min_share: float = 0.2  # each group holds at least this share of the region
+    min_area: int = 40  # a part's connected piece smaller than this joins the nearest part (source pixels)
+    max_parts: int = 3  # at most this many parts per region
+
+
+@dataclass
 class ClassifyConfig:
     """Car vs pedestrian from the region's oriented box (see ``segtrack.classic.classify``)."""
 
@@ -89,6 +101,7 @@ class TrackerSettings:
 class ClassicConfig:
     background: BackgroundConfig = field(default_factory=BackgroundConfig)
     blobs: BlobConfig = field(default_factory=BlobConfig)
+    split: SplitConfig = field(default_factory=SplitConfig)
     classify: ClassifyConfig = field(default_factory=ClassifyConfig)
     tracker: TrackerSettings = field(default_factory=TrackerSettings)
 
@@ -130,7 +143,7 @@ class ClassicConfig:
         return dataclasses.asdict(self)
 
     def validate(self, where: str | None = None) -> None:
-        b, bl, c, t = self.background, self.blobs, self.classify, self.tracker
+        b, bl, c, t, sp = self.background, self.blobs, self.classify, self.tracker, self.split
 
         def need(ok: bool, key: str, what: str, value: Any) -> None:
             if not ok:
@@ -147,6 +160,12 @@ class ClassicConfig:
         need(b.max_width >= 16, "background.max_width", "an integer >= 16", b.max_width)
         need(bl.open_size >= 0 and bl.close_size >= 0, "blobs.open_size/close_size", "integers >= 0", (bl.open_size, bl.close_size))
         need(bl.min_area >= 1, "blobs.min_area", "an integer >= 1", bl.min_area)
+        need(sp.min_region_area >= 1, "split.min_region_area", "an integer >= 1", sp.min_region_area)
+        need(sp.min_speed_difference > 0 and math.isfinite(sp.min_speed_difference), "split.min_speed_difference",
+             "a positive number", sp.min_speed_difference)
+        need(0 < sp.min_share <= 0.5, "split.min_share", "a number in (0, 0.5]", sp.min_share)
+        need(sp.min_area >= 1, "split.min_area", "an integer >= 1", sp.min_area)
+        need(sp.max_parts >= 2, "split.max_parts", "an integer >= 2", sp.max_parts)
         need(0 < c.pedestrian_max_area <= 1, "classify.pedestrian_max_area", "a share of the frame in (0, 1]", c.pedestrian_max_area)
         need(c.pedestrian_min_elongation >= 1, "classify.pedestrian_min_elongation", "a number >= 1", c.pedestrian_min_elongation)
         need(0 <= c.pedestrian_max_tilt <= 90, "classify.pedestrian_max_tilt", "degrees 0..90", c.pedestrian_max_tilt)

@@ -23,11 +23,13 @@ from itertools import chain, islice
 from pathlib import Path
 from typing import Any, Sequence
 
+import cv2
 
 from segtrack.classic.background import BackgroundModel
 from segtrack.classic.blobs import extract_blobs
 from segtrack.classic.classify import classify_blobs
 from segtrack.classic.config import ClassicConfig
+from segtrack.classic.motion import MotionField, needs_flow, split_by_motion
 from segtrack.classic.tracker import ClassicTracker
 from segtrack.data import CAR, CLASS_NAMES, PEDESTRIAN
 from segtrack.inference.progress import FrameProgress
@@ -116,6 +118,7 @@ def _run_sequence(
     size: tuple[int, int] | None = None
     background: BackgroundModel | None = None
     tracker = ClassicTracker(cfg.tracker)
+    motion = MotionField()
     started = time.perf_counter()
     with ExitStack() as stack:
         txt = stack.enter_context(MotsTxtWriter(out / outputs["txt"]))
@@ -139,6 +142,10 @@ def _run_sequence(
             fg = background.apply(frame.image)
             t1 = time.perf_counter()
             blobs = extract_blobs(fg, (h, w), cfg.blobs)
+            if cfg.split.enabled:
+                grey = cv2.cvtColor(background.resize(frame.image), cv2.COLOR_RGB2GRAY)
+                flow = motion.next(grey, needs_flow(blobs, cfg.split))
+                blobs = split_by_motion(blobs, flow, cfg.split, background.scale)
             classify_blobs(blobs, (h, w), cfg.classify)
             t2 = time.perf_counter()
             tracked = tracker.update(frame.image, blobs)

@@ -1,0 +1,165 @@
+"""Stage 2b: split a region that holds several objects by how its pixels move.
+
+Two objects whose regions touch (a car behind another, two cars passing, the look-alike pair
+that crosses) are one connected region, hence one target with a mask that matches neither (the
+limit "Combining Multiple Tracking Modalities for Vehicle Tracking in Traffic Intersections"
+names). On a fixed camera the objects of one region rarely move alike: each frame, dense
+optical flow against the previous frame (OpenCV's DIS flow, at the size the background is
+modelled, about 1 ms for 256x128) gives every foreground pixel a motion vector, and
+:func:`split_by_motion` cuts a region in two when its vectors fall into two groups:
+
+1. 2-means on the region's vectors, started from the extremes along their main axis;
+2. the split is kept when the two centres differ by at least ``min_speed_difference`` pixels per
+   frame (at the source size) and each group holds at least ``min_share`` of the region;
+3. each group's pixels are opened (3x3) and its connected components of at least ``min_area``
+   source pixels become parts; the region's other pixels go to the nearest part;
+4. each part is tried again, up to ``max_parts`` parts per region.
+
+A region whose objects move alike (or stand) is left whole. The parts are :class:`Blob` s like
+the regions of :func:`segtrack.classic.blobs.extract_blobs`, so the classifier and the tracker
+take them unchanged.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from segtrack.classic.blobs import Blob, blob_from_mask
+from segtrack.classic.config import SplitConfig
+
+
+class MotionField:
+    """Dense flow of consecutive frames at one size (``uint8`` grey ``[h, w]`` in, ``float32 [h, w, 2]`` out)."""
+
+    def __init__(self) -> None:
+        self._flow = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)
+        self._previous: np.ndarray | None = None
+
+    def next(self, grey: np.ndarray, needed: bool = True) -> np.ndarray | None:
+        """Flow from the previous frame to ``grey`` (pixels per frame); ``None`` for the first frame,
+        or when not ``needed`` (the frame is still kept for the next call)."""
+        grey = np.ascontiguousarray(grey)
+        previous, self._previous = self._previous, grey
+        if not needed or previous is None or previous.shape != grey.shape:
+            return None
+        return self._flow.calc(previous, grey, None)
+
+    def reset(self) -> None:
+        self._previous = None
+
+
+def two_means(vectors: np.ndarray, iterations: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """2-means of ``vectors [N, 2]``: ``(labels bool [N], centres [2, 2])`` (label True = centre 1).
+
+    Started from the two extreme vectors along the main axis of their spread, so the result is
+    deterministic.
+    """
+    mean = vectors.mean(axis=0)
+    centred = vectors - mean
+    cov = centred.T @ centred / max(len(vectors), 1)
+    axis = np.linalg.eigh(cov)[1][:, -1]
+    along = centred @ axis
+    centres = np.stack([vectors[int(np.argmin(along))], vectors[int(np.argmax(along))]]).astype(np.float64)
+    labels = np.zeros(len(vectors), bool)
+    for _ in range(iterations):
+        d0 = ((vectors - centres[0]) ** 2).sum(axis=1)
+        d1 = ((vectors - centres[1]) ** 2).sum(axis=1)
+        new = d1 < d0
+        if new.all() or not new.any():
+            break
+        centres = np.stack([vectors[~new].mean(axis=0), vectors[new].mean(axis=0)])
+        if np.array_equal(new, labels):
+            break
+        labels = new
+    return labels, centres
+
+
+def _parts(crop: np.ndarray, labels: np.ndarray, min_area: int) -> list[np.ndarray]:
+    """Components (``bool`` crops) of each label of ``labels`` inside ``crop``; other pixels to the nearest."""
+    kernel = np.ones((3, 3), np.uint8)
+    parts: list[np.ndarray] = []
+    for value in (False, True):
+        group = (crop & (labels == value)).astype(np.uint8)
+        group = cv2.morphologyEx(group, cv2.MORPH_OPEN, kernel)
+        count, comp, stats, _ = cv2.connectedComponentsWithStats(group, connectivity=8)
+        parts += [comp == k for k in range(1, count) if stats[k, cv2.CC_STAT_AREA] >= min_area]
+    if len(parts) < 2:
+        return []
+    taken = np.logical_or.reduce(parts)
+    rest = crop & ~taken
+    if rest.any():
+        # Distance of every pixel to each part: a leftover pixel joins the nearest.
+        dist = np.stack([cv2.distanceTransform((~p).astype(np.uint8), cv2.DIST_L2, 3) for p in parts])
+        nearest = np.argmin(dist, axis=0)
+        parts = [p | (rest & (nearest == k)) for k, p in enumerate(parts)]
+    return parts
+
+
+def _split_once(mask: np.ndarray, flow: np.ndarray, cfg: SplitConfig, scale: float) -> list[np.ndarray]:
+    """``mask`` cut in its two motion groups' components, or ``[]`` when its pixels move alike."""
+    ys, xs = np.nonzero(mask)
+    if ys.size < 2 * cfg.min_area:
+        return []
+    fy = np.minimum((ys * scale).astype(np.int64), flow.shape[0] - 1)
+    fx = np.minimum((xs * scale).astype(np.int64), flow.shape[1] - 1)
+    vectors = flow[fy, fx].astype(np.float64) / scale
+    labels, centres = two_means(vectors)
+    share = float(labels.mean())
+    if np.linalg.norm(centres[1] - centres[0]) < cfg.min_speed_difference or min(share, 1 - share) < cfg.min_share:
+        return []
+    y0, x0 = int(ys.min()), int(xs.min())
+    crop = mask[y0:int(ys.max()) + 1, x0:int(xs.max()) + 1]
+    label_crop = np.zeros(crop.shape, bool)
+    label_crop[ys - y0, xs - x0] = labels
+    out = []
+    for piece in _parts(crop, label_crop, cfg.min_area):
+        full = np.zeros_like(mask)
+        full[y0:y0 + crop.shape[0], x0:x0 + crop.shape[1]] = piece
+        out.append(full)
+    return out
+
+
+def split_mask(mask: np.ndarray, flow: np.ndarray, cfg: SplitConfig, scale: float) -> list[np.ndarray]:
+    """``mask`` (``bool [H, W]``, source size) cut by the motion of its pixels: at most ``max_parts``
+    disjoint masks covering it, ``[mask]`` when it stays whole.
+
+    ``flow`` is ``float32 [h, w, 2]`` at the model size, ``scale`` = model / source size.
+    """
+    done: list[np.ndarray] = []
+    todo = [mask]
+    while todo:
+        part = todo.pop(0)
+        pieces = _split_once(part, flow, cfg, scale) if len(done) + len(todo) + 2 <= cfg.max_parts else []
+        if pieces and len(done) + len(todo) + len(pieces) <= cfg.max_parts:
+            todo = pieces + todo
+        else:
+            done.append(part)
+    return done
+
+
+def split_by_motion(blobs: list[Blob], flow: np.ndarray | None, cfg: SplitConfig, scale: float) -> list[Blob]:
+    """``blobs`` with every region whose pixels move in two ways replaced by its parts (order kept)."""
+    if flow is None or not cfg.enabled:
+        return blobs
+    return split_regions(blobs, flow, cfg, scale)
+
+
+def needs_flow(blobs: list[Blob], cfg: SplitConfig) -> bool:
+    """Whether any region is large enough to be tried (the flow is computed only then)."""
+    return cfg.enabled and any(b.area >= cfg.min_region_area for b in blobs)
+
+
+def split_regions(blobs: list[Blob], flow: np.ndarray, cfg: SplitConfig, scale: float) -> list[Blob]:
+    """:func:`split_by_motion` with a flow at hand."""
+    out: list[Blob] = []
+    for blob in blobs:
+        if blob.area < cfg.min_region_area:
+            out.append(blob)
+            continue
+        pieces = split_mask(blob.mask, flow, cfg, scale)
+        if len(pieces) == 1:
+            out.append(blob)
+        else:
+            out += [blob_from_mask(p) for p in pieces]
+    return out
