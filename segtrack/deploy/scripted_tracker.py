@@ -1,0 +1,458 @@
+"""The tracker as a TorchScript module: :class:`segtrack.tracking.Tracker`'s decisions, state in tensors.
+
+``torch.jit.script(ScriptedTracker(config))`` gives a module that a process with torch alone (or
+libtorch from C++) runs frame by frame: :meth:`ScriptedTracker.forward` takes one frame's
+detections as :class:`~segtrack.tracking.FrameDetections` holds them and returns the frame's
+tracked objects in the order :meth:`Tracker.update` returns its ``TrackedObject``; :meth:`reset`
+starts a new sequence (ids restart at 1).
+
+What it reproduces, step for step: Kalman prediction; per class (in the config's order) the
+score / area filter, one global assignment (or DeepSORT's cascade) on the combined cost
+(embedding distance, Mahalanobis motion term and gate, mask IoU term), ByteTrack's second
+association on low-scoring detections with its mask IoU gate, EMA or last embedding, n_init
+confirmation, keep-alive, then disjoint output masks (score or nearest priority) and the
+per-class minimum area. Ids start at 1, are shared by the classes, never reused and skip
+10000 (the KITTI MOTS ignore id).
+
+Arithmetic: every cost, threshold and filter step is the NumPy tracker's formula in the same
+dtype (float64 costs and Kalman state, float32 scores, boxes and embeddings, exact integer mask
+areas and intersections); the assignment is :func:`~segtrack.deploy.assignment.gated_assignment`,
+which breaks ties as SciPy does. The dot products and 4x4 solves run in torch's BLAS/LAPACK
+instead of NumPy's, so costs and Kalman states can differ from the NumPy tracker's in the last
+bits; a decision differs only when a cost lies that close to a threshold or to another cost.
+
+Masks are kept as full-frame ``bool [T, H, W]`` arrays (one per live track).
+"""
+
+from __future__ import annotations
+
+from typing import Dict, List, Tuple
+
+import torch
+from torch import Tensor, nn
+
+from segtrack.data.mots_objects import IGNORE_ID
+from segtrack.deploy.assignment import gated_assignment
+from segtrack.tracking.config import TrackerConfig
+
+
+def _xyxy_to_xyah(boxes: Tensor) -> Tensor:
+    """``[M, 4]`` x1y1x2y2 -> ``float64 [M, 4]`` (cx, cy, w / h, h), sides at least 1 px."""
+    b = boxes.to(torch.float64)
+    w = (b[:, 2] - b[:, 0]).clamp_min(1.0)
+    h = (b[:, 3] - b[:, 1]).clamp_min(1.0)
+    return torch.stack([b[:, 0] + 0.5 * w, b[:, 1] + 0.5 * h, w / h, h], dim=1)
+
+
+class ScriptedTracker(nn.Module):
+    """Online tracker over one sequence, one frame per :meth:`forward` (see the module docstring).
+
+    Built from a :class:`TrackerConfig`; its options are readable attributes of the same names
+    (per-class ones as lists parallel to ``class_ids``) and ``config_yaml`` holds the whole
+    config in the YAML layout. Options it cannot reproduce raise ``ValueError`` here.
+    """
+
+    def __init__(self, config: TrackerConfig) -> None:
+        super().__init__()
+        if not isinstance(config, TrackerConfig):
+            raise TypeError(f"ScriptedTracker: expected a TrackerConfig, got {type(config).__name__}")
+        config.validate()
+        self.config_yaml: str = config.to_yaml()
+        self.class_ids: List[int] = [int(c) for c in config.classes]
+        classes = [config.classes[c] for c in self.class_ids]
+        self.score_thresholds: List[float] = [float(c.score_threshold) for c in classes]
+        self.low_score_thresholds: List[float] = [float(c.low_score_threshold) for c in classes]
+        self.min_mask_areas: List[int] = [int(c.min_mask_area) for c in classes]
+        self.max_embedding_distances: List[float] = [float(c.max_embedding_distance) for c in classes]
+        self.keep_alives: List[int] = [int(c.keep_alive) for c in classes]
+        self.embedding_update: str = config.embedding_update
+        self.ema_momentum: float = float(config.ema_momentum)
+        self.matching: str = config.matching
+        self.n_init: int = int(config.n_init)
+        self.kalman: bool = bool(config.kalman)
+        self.motion_weight: float = float(config.motion_weight)
+        self.nsa: bool = bool(config.nsa)
+        self.gating_threshold: float = float(config.gating_threshold)
+        self.mask_iou_weight: float = float(config.mask_iou_weight)
+        self.std_weight_position: float = float(config.std_weight_position)
+        self.std_weight_velocity: float = float(config.std_weight_velocity)
+        self.std_weight_aspect: float = float(config.std_weight_aspect)
+        self.overlap_priority: str = config.overlap_priority
+        self.low_score_min_iou: float = float(config.low_score_min_iou)
+        # The KITTI MOTS "ignore region" id, never given to a track.
+        self.ignore_id: int = IGNORE_ID
+        self.reset()
+
+    # -- state -------------------------------------------------------------------------------
+
+    @torch.jit.export
+    def reset(self) -> None:
+        """Forget all tracks and restart ids at 1 (a new sequence)."""
+        self.next_id = 1
+        self.frame_count = 0
+        self.height = -1
+        self.width = -1
+        self.embedding_dim = -1
+        self.track_ids = torch.zeros(0, dtype=torch.int64)
+        self.track_classes = torch.zeros(0, dtype=torch.int64)
+        self.track_keep_alive = torch.zeros(0, dtype=torch.int64)
+        self.hits = torch.zeros(0, dtype=torch.int64)
+        self.ages = torch.zeros(0, dtype=torch.int64)
+        self.time_since_update = torch.zeros(0, dtype=torch.int64)
+        self.confirmed = torch.zeros(0, dtype=torch.bool)
+        self.embeddings = torch.zeros(0, 0, dtype=torch.float32)
+        self.masks = torch.zeros(0, 0, 0, dtype=torch.bool)
+        self.mask_areas = torch.zeros(0, dtype=torch.int64)
+        self.boxes = torch.zeros(0, 4, dtype=torch.float32)
+        self.scores = torch.zeros(0, dtype=torch.float32)
+        self.means = torch.zeros(0, 8, dtype=torch.float64)
+        self.covariances = torch.zeros(0, 8, 8, dtype=torch.float64)
+
+    def num_tracks(self) -> int:
+        return int(self.track_ids.shape[0])
+
+    # -- one frame ---------------------------------------------------------------------------
+
+    def forward(self, boxes: Tensor, labels: Tensor, scores: Tensor, masks: Tensor, embeddings: Tensor) -> Dict[str, Tensor]:
+        """Track one frame.
+
+        Inputs (N detections, may be 0): ``boxes float32 [N, 4]`` x1y1x2y2 at source resolution,
+        ``labels int64 [N]``, ``scores float32 [N]``, ``masks bool [N, H, W]``, ``embeddings
+        float32 [N, D]``. Returns ``track_ids int64 [M]``, ``classes int64 [M]``, ``scores
+        float32 [M]``, ``boxes float32 [M, 4]``, ``masks bool [M, H, W]`` (disjoint) of the
+        confirmed tracks matched in this frame, in track creation order.
+        """
+        boxes, labels, scores, masks, embeddings = self._check_frame(boxes, labels, scores, masks, embeddings)
+        self._predict()
+        n = int(labels.shape[0])
+        areas = masks.reshape(n, -1).sum(1) if n > 0 else torch.zeros(0, dtype=torch.int64)
+        deleted = torch.zeros(self.num_tracks(), dtype=torch.bool)
+        for k in range(len(self.class_ids)):
+            class_id = self.class_ids[k]
+            of_class = (labels == class_id) & (areas >= self.min_mask_areas[k])
+            dets = torch.nonzero(of_class & (scores >= self.score_thresholds[k])).reshape(-1)
+            tracks = torch.nonzero(self.track_classes == class_id).reshape(-1)
+            matched_t, matched_d, unmatched_t, unmatched_d = self._match(k, tracks, dets, boxes, masks, areas, embeddings)
+            self._update_tracks(matched_t, matched_d, boxes, scores, masks, areas, embeddings)
+            if self.low_score_thresholds[k] < self.score_thresholds[k]:
+                low = torch.nonzero(
+                    of_class & (scores >= self.low_score_thresholds[k]) & (scores < self.score_thresholds[k])
+                ).reshape(-1)
+                unmatched_t = self._continue_with_low_scores(k, unmatched_t, low, boxes, scores, masks, areas, embeddings)
+            if unmatched_t.numel() > 0:
+                dies = ~self.confirmed[unmatched_t] | (self.time_since_update[unmatched_t] > self.track_keep_alive[unmatched_t])
+                deleted[unmatched_t[dies]] = True
+            if unmatched_d.numel() > 0:
+                self._start_tracks(k, unmatched_d, boxes, scores, masks, areas, embeddings)
+                deleted = torch.cat([deleted, torch.zeros(unmatched_d.shape[0], dtype=torch.bool)])
+        self._keep(~deleted)
+        self.frame_count += 1
+        return self._output()
+
+    def _check_frame(
+        self, boxes: Tensor, labels: Tensor, scores: Tensor, masks: Tensor, embeddings: Tensor
+    ) -> Tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+        """Shapes and values as FrameDetections checks them; the frame size and the embedding
+        size must stay those of the sequence's first frame. Returns the inputs in the dtypes the
+        tracker computes with, on the CPU."""
+        cpu = torch.device("cpu")
+        if masks.dim() != 3:
+            raise ValueError("ScriptedTracker: masks must be [N, H, W], got {} dimensions".format(masks.dim()))
+        n = int(masks.shape[0])
+        if boxes.dim() != 2 or int(boxes.shape[0]) != n or int(boxes.shape[1]) != 4:
+            raise ValueError("ScriptedTracker: boxes must be [N, 4] with N = {} (masks), got {}".format(n, boxes.shape))
+        if labels.dim() != 1 or int(labels.shape[0]) != n:
+            raise ValueError("ScriptedTracker: labels must be [N] with N = {}, got {}".format(n, labels.shape))
+        if scores.dim() != 1 or int(scores.shape[0]) != n:
+            raise ValueError("ScriptedTracker: scores must be [N] with N = {}, got {}".format(n, scores.shape))
+        if embeddings.dim() != 2 or int(embeddings.shape[0]) != n:
+            raise ValueError("ScriptedTracker: embeddings must be [N, D] with N = {}, got {}".format(n, embeddings.shape))
+        if labels.is_floating_point():
+            raise ValueError("ScriptedTracker: labels must be integer class ids, got {}".format(labels.dtype))
+        boxes = boxes.to(device=cpu, dtype=torch.float32)
+        labels = labels.to(device=cpu, dtype=torch.int64)
+        scores = scores.to(device=cpu, dtype=torch.float32)
+        masks = masks.to(device=cpu, dtype=torch.bool)
+        embeddings = embeddings.to(device=cpu, dtype=torch.float32)
+        if n > 0:
+            if not bool(torch.isfinite(scores).all()) or float(scores.min()) < 0.0 or float(scores.max()) > 1.0:
+                raise ValueError("ScriptedTracker: scores must lie in [0, 1], got range [{}, {}]".format(float(scores.min()), float(scores.max())))
+            if not bool(torch.isfinite(boxes).all()):
+                raise ValueError("ScriptedTracker: boxes contain NaN or infinite values")
+            if not bool(torch.isfinite(embeddings).all()):
+                raise ValueError("ScriptedTracker: embeddings contain NaN or infinite values")
+        height, width = int(masks.shape[1]), int(masks.shape[2])
+        if self.height < 0:
+            if height <= 0 or width <= 0:
+                raise ValueError("ScriptedTracker: masks must have a positive frame size, got {} x {}".format(height, width))
+            self.height = height
+            self.width = width
+            self.masks = torch.zeros(0, height, width, dtype=torch.bool)
+        elif height != self.height or width != self.width:
+            raise ValueError(
+                "ScriptedTracker: frame {} has size ({}, {}), the sequence so far ({}, {}); call reset() between sequences".format(
+                    self.frame_count, height, width, self.height, self.width
+                )
+            )
+        if n > 0:
+            dim = int(embeddings.shape[1])
+            if self.embedding_dim < 0:
+                self.embedding_dim = dim
+                self.embeddings = torch.zeros(0, dim, dtype=torch.float32)
+            elif dim != self.embedding_dim:
+                raise ValueError(
+                    "ScriptedTracker: frame {} has {}-d embeddings, earlier frames {}-d".format(self.frame_count, dim, self.embedding_dim)
+                )
+        return boxes, labels, scores, masks, embeddings
+
+    # -- Kalman filter (segtrack.tracking.kalman_filter, the same element-wise formulas) -----
+
+    def _predict(self) -> None:
+        self.ages = self.ages + 1
+        self.time_since_update = self.time_since_update + 1
+        if not self.kalman or self.num_tracks() == 0:
+            return
+        means, covariances = self.means, self.covariances
+        a, h = means[:, 2], means[:, 3]
+        pos = self.std_weight_position * h
+        vel = self.std_weight_velocity * h
+        std = torch.stack([pos, pos, (0.5 * self.std_weight_aspect) * a, pos, vel, vel, torch.full_like(h, 1e-5), vel], dim=1)
+        q = torch.diag_embed(std * std)
+        new_means = means.clone()
+        new_means[:, :4] = means[:, :4] + means[:, 4:]
+        fp = covariances.clone()
+        fp[:, :4] = covariances[:, :4] + covariances[:, 4:]
+        fpf = fp.clone()
+        fpf[:, :, :4] = fp[:, :, :4] + fp[:, :, 4:]
+        self.means = new_means
+        self.covariances = fpf + q
+
+    def _measurement_std(self, means: Tensor) -> Tensor:
+        pos = self.std_weight_position * means[:, 3]
+        return torch.stack([pos, pos, self.std_weight_aspect * means[:, 2], pos], dim=1)
+
+    def _gating_distances(self, tracks: Tensor, boxes: Tensor) -> Tensor:
+        """Squared Mahalanobis distances ``[T, M]`` of the boxes to the tracks' projected states."""
+        means = self.means[tracks]
+        covariances = self.covariances[tracks]
+        z = _xyxy_to_xyah(boxes)
+        std = self._measurement_std(means)
+        s = covariances[:, :4, :4] + torch.diag_embed(std * std)
+        d = z.unsqueeze(0) - means[:, :4].unsqueeze(1)
+        solved = torch.linalg.solve(s, d.transpose(1, 2))
+        return (d * solved.transpose(1, 2)).sum(2)
+
+    def _kalman_update(self, tracks: Tensor, boxes: Tensor, scores: Tensor) -> None:
+        means = self.means[tracks]
+        covariances = self.covariances[tracks]
+        z = _xyxy_to_xyah(boxes)
+        std = self._measurement_std(means)
+        r = torch.diag_embed(std * std)
+        if self.nsa:
+            r = (1.0 - scores.to(torch.float64)).reshape(-1, 1, 1) * r
+        s = covariances[:, :4, :4] + r
+        gain = torch.linalg.solve(s, covariances[:, :, :4].transpose(1, 2)).transpose(1, 2)
+        innovation = z - means[:, :4]
+        self.means[tracks] = means + torch.matmul(gain, innovation.unsqueeze(2))[:, :, 0]
+        self.covariances[tracks] = covariances - torch.matmul(torch.matmul(gain, s), gain.transpose(1, 2))
+
+    def _kalman_initiate(self, boxes: Tensor) -> Tuple[Tensor, Tensor]:
+        z = _xyxy_to_xyah(boxes)
+        a, h = z[:, 2], z[:, 3]
+        pos = (2 * self.std_weight_position) * h
+        vel = (10 * self.std_weight_velocity) * h
+        std = torch.stack([pos, pos, self.std_weight_aspect * a, pos, vel, vel, torch.full_like(h, 1e-5), vel], dim=1)
+        return torch.cat([z, torch.zeros_like(z)], dim=1), torch.diag_embed(std * std)
+
+    # -- matching ----------------------------------------------------------------------------
+
+    def _mask_iou(self, tracks: Tensor, dets: Tensor, masks: Tensor, areas: Tensor) -> Tensor:
+        """Mask IoU ``float64 [T, N]``: exact pixel counts (float32 sums of 0/1 stay exact below
+        2^24 pixels), one correctly rounded division, 0 where the union is empty."""
+        a = self.masks[tracks].reshape(tracks.shape[0], -1).to(torch.float32)
+        b = masks[dets].reshape(dets.shape[0], -1).to(torch.float32)
+        inter = torch.matmul(a, b.t()).to(torch.int64)
+        union = self.mask_areas[tracks].unsqueeze(1) + areas[dets].unsqueeze(0) - inter
+        iou = inter.to(torch.float64) / union.clamp_min(1).to(torch.float64)
+        return torch.where(union > 0, iou, torch.zeros_like(iou))
+
+    def _cost(self, k: int, tracks: Tensor, dets: Tensor, boxes: Tensor, masks: Tensor, areas: Tensor, embeddings: Tensor) -> Tensor:
+        """``matching.combined_cost`` of tracks x detections: ``float64 [T, N]``, gated pairs inf."""
+        a = self.embeddings[tracks].to(torch.float64)
+        b = embeddings[dets].to(torch.float64)
+        sq = (a * a).sum(1).unsqueeze(1) + (b * b).sum(1).unsqueeze(0) - torch.matmul(2.0 * a, b.t())
+        app = sq.clamp_min(0.0).sqrt() / self.max_embedding_distances[k]
+        gated = app > 1.0
+        cost = app
+        if self.kalman:
+            mot = self._gating_distances(tracks, boxes[dets]) / self.gating_threshold
+            gated = gated | (mot > 1.0)
+            cost = self.motion_weight * mot + (1.0 - self.motion_weight) * app
+        if self.mask_iou_weight > 0.0:
+            iou = self._mask_iou(tracks, dets, masks, areas)
+            cost = (1.0 - self.mask_iou_weight) * cost + self.mask_iou_weight * (1.0 - iou)
+        return torch.where(gated, torch.full_like(cost, float("inf")), cost)
+
+    def _min_cost_matching(
+        self, k: int, tracks: Tensor, dets: Tensor, boxes: Tensor, masks: Tensor, areas: Tensor, embeddings: Tensor
+    ) -> Tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``matching.min_cost_matching``: (matched tracks, their detections, unmatched tracks,
+        unmatched detections), all as the caller's indices, matches by ascending track."""
+        if tracks.numel() == 0 or dets.numel() == 0:
+            return tracks[:0], dets[:0], tracks, dets
+        rows, cols = gated_assignment(self._cost(k, tracks, dets, boxes, masks, areas, embeddings), 1.0)
+        free_rows = torch.ones(tracks.shape[0], dtype=torch.bool)
+        free_rows[rows] = False
+        free_cols = torch.ones(dets.shape[0], dtype=torch.bool)
+        free_cols[cols] = False
+        return tracks[rows], dets[cols], tracks[free_rows], dets[free_cols]
+
+    def _match(
+        self, k: int, tracks: Tensor, dets: Tensor, boxes: Tensor, masks: Tensor, areas: Tensor, embeddings: Tensor
+    ) -> Tuple[Tensor, Tensor, Tensor, Tensor]:
+        if self.matching != "cascade":
+            return self._min_cost_matching(k, tracks, dets, boxes, masks, areas, embeddings)
+        # DeepSORT's cascade: tracks seen more recently choose first (matching.matching_cascade).
+        levels = self.time_since_update[tracks].clamp_min(1)
+        matched_t: List[Tensor] = []
+        matched_d: List[Tensor] = []
+        free = dets
+        level_values: List[int] = torch.unique(levels).tolist()
+        for level in level_values:
+            if free.numel() == 0:
+                break
+            mt, md, _, free = self._min_cost_matching(k, tracks[levels == level], free, boxes, masks, areas, embeddings)
+            matched_t.append(mt)
+            matched_d.append(md)
+        if len(matched_t) == 0:
+            return tracks[:0], dets[:0], tracks, free
+        all_t = torch.cat(matched_t)
+        all_d = torch.cat(matched_d)
+        order = torch.argsort(all_t)
+        is_matched = torch.zeros(self.num_tracks(), dtype=torch.bool)
+        is_matched[all_t] = True
+        return all_t[order], all_d[order], tracks[~is_matched[tracks]], free
+
+    def _continue_with_low_scores(
+        self, k: int, unmatched: Tensor, low: Tensor, boxes: Tensor, scores: Tensor, masks: Tensor, areas: Tensor, embeddings: Tensor
+    ) -> Tensor:
+        """ByteTrack's second association (``Tracker._continue_with_low_scores``): detections
+        ``low`` continue unmatched tracks seen in the previous frame whose last mask they overlap
+        by at least ``low_score_min_iou``; returns the tracks still unmatched."""
+        candidates = unmatched[self.time_since_update[unmatched] == 1]
+        if candidates.numel() == 0 or low.numel() == 0:
+            return unmatched
+        cost = self._cost(k, candidates, low, boxes, masks, areas, embeddings)
+        iou = self._mask_iou(candidates, low, masks, areas)
+        cost = torch.where(iou < self.low_score_min_iou, torch.full_like(cost, float("inf")), cost)
+        rows, cols = gated_assignment(cost, 1.0)
+        self._update_tracks(candidates[rows], low[cols], boxes, scores, masks, areas, embeddings)
+        is_matched = torch.zeros(self.num_tracks(), dtype=torch.bool)
+        is_matched[candidates[rows]] = True
+        return unmatched[~is_matched[unmatched]]
+
+    # -- track life cycle --------------------------------------------------------------------
+
+    def _update_tracks(
+        self, tracks: Tensor, dets: Tensor, boxes: Tensor, scores: Tensor, masks: Tensor, areas: Tensor, embeddings: Tensor
+    ) -> None:
+        """Matched tracks take over their detections (``Track.update``), Kalman corrected."""
+        if tracks.numel() == 0:
+            return
+        if self.embedding_update == "ema":
+            m = self.ema_momentum
+            self.embeddings[tracks] = m * self.embeddings[tracks] + (1.0 - m) * embeddings[dets]
+        else:
+            self.embeddings[tracks] = embeddings[dets]
+        self.masks[tracks] = masks[dets]
+        self.mask_areas[tracks] = areas[dets]
+        self.boxes[tracks] = boxes[dets]
+        self.scores[tracks] = scores[dets]
+        hits = self.hits[tracks] + 1
+        self.hits[tracks] = hits
+        self.time_since_update[tracks] = 0
+        self.confirmed[tracks] = self.confirmed[tracks] | (hits >= self.n_init)
+        if self.kalman:
+            self._kalman_update(tracks, boxes[dets], scores[dets])
+
+    def _start_tracks(self, k: int, dets: Tensor, boxes: Tensor, scores: Tensor, masks: Tensor, areas: Tensor, embeddings: Tensor) -> None:
+        """One new track per detection of ``dets``, in that order (ids skip IGNORE_ID)."""
+        ids: List[int] = []
+        for _ in range(int(dets.shape[0])):
+            if self.next_id == self.ignore_id:
+                self.next_id += 1
+            ids.append(self.next_id)
+            self.next_id += 1
+        count = len(ids)
+        ones = torch.ones(count, dtype=torch.int64)
+        self.track_ids = torch.cat([self.track_ids, torch.tensor(ids, dtype=torch.int64)])
+        self.track_classes = torch.cat([self.track_classes, ones * self.class_ids[k]])
+        self.track_keep_alive = torch.cat([self.track_keep_alive, ones * self.keep_alives[k]])
+        self.hits = torch.cat([self.hits, ones])
+        self.ages = torch.cat([self.ages, ones])
+        self.time_since_update = torch.cat([self.time_since_update, ones * 0])
+        self.confirmed = torch.cat([self.confirmed, torch.full([count], self.n_init <= 1, dtype=torch.bool)])
+        self.embeddings = torch.cat([self.embeddings, embeddings[dets]])
+        self.masks = torch.cat([self.masks, masks[dets]])
+        self.mask_areas = torch.cat([self.mask_areas, areas[dets]])
+        self.boxes = torch.cat([self.boxes, boxes[dets]])
+        self.scores = torch.cat([self.scores, scores[dets]])
+        if self.kalman:
+            means, covariances = self._kalman_initiate(boxes[dets])
+        else:
+            means = torch.zeros(count, 8, dtype=torch.float64)
+            covariances = torch.zeros(count, 8, 8, dtype=torch.float64)
+        self.means = torch.cat([self.means, means])
+        self.covariances = torch.cat([self.covariances, covariances])
+
+    def _keep(self, keep: Tensor) -> None:
+        """Drop the tracks where ``keep`` is False (order of the others unchanged)."""
+        if bool(keep.all()):
+            return
+        self.track_ids = self.track_ids[keep]
+        self.track_classes = self.track_classes[keep]
+        self.track_keep_alive = self.track_keep_alive[keep]
+        self.hits = self.hits[keep]
+        self.ages = self.ages[keep]
+        self.time_since_update = self.time_since_update[keep]
+        self.confirmed = self.confirmed[keep]
+        self.embeddings = self.embeddings[keep]
+        self.masks = self.masks[keep]
+        self.mask_areas = self.mask_areas[keep]
+        self.boxes = self.boxes[keep]
+        self.scores = self.scores[keep]
+        self.means = self.means[keep]
+        self.covariances = self.covariances[keep]
+
+    # -- output ------------------------------------------------------------------------------
+
+    def _output(self) -> Dict[str, Tensor]:
+        """Confirmed tracks matched this frame, masks made disjoint (a pixel goes to the first
+        claimant in the stable order of decreasing score, or of decreasing box bottom with
+        ``overlap_priority: nearest``), then the per-class minimum area."""
+        live = torch.nonzero(self.confirmed & (self.time_since_update == 0)).reshape(-1)
+        if self.overlap_priority == "nearest":
+            priority = self.boxes[live, 3].to(torch.float64)
+        else:
+            priority = self.scores[live].to(torch.float64)
+        order = torch.argsort(-priority, stable=True)
+        out_masks = self.masks[live].clone()
+        claimed = torch.zeros(self.height, self.width, dtype=torch.bool)
+        ranked: List[int] = order.tolist()
+        for i in ranked:
+            mine = out_masks[i] & ~claimed
+            out_masks[i] = mine
+            claimed = claimed | mine
+        areas = out_masks.reshape(live.shape[0], -1).sum(1) if live.numel() > 0 else torch.zeros(0, dtype=torch.int64)
+        classes = self.track_classes[live]
+        min_area = torch.zeros_like(classes)
+        for k in range(len(self.class_ids)):
+            min_area = torch.where(classes == self.class_ids[k], torch.full_like(classes, self.min_mask_areas[k]), min_area)
+        keep = (areas > 0) & (areas >= min_area)
+        return {
+            "track_ids": self.track_ids[live][keep],
+            "classes": classes[keep],
+            "scores": self.scores[live][keep],
+            "boxes": self.boxes[live][keep],
+            "masks": out_masks[keep],
+        }
