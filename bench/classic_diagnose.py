@@ -123,7 +123,7 @@ def diagnose_sequence(root: Path, name: str, last: int, cfg: ClassicConfig, shee
     if cfg.background.bootstrap_frames > 0:
         background.bootstrap(images[: cfg.background.bootstrap_frames])
     tracker = ClassicTracker(cfg.tracker)
-    motion = MotionField()
+    motion = MotionField(cfg.split.flow_scale)
     counts: Counter = Counter()
     for k, image in enumerate(images):
         raw = background.apply(image)

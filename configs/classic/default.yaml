@@ -17,6 +17,15 @@ blobs:
   open_size: 3              # opening kernel, modelled pixels (removes speckle)
   close_size: 5             # closing kernel, modelled pixels (fills holes)
   min_area: 40              # smaller regions are noise
+split:                      # a region whose pixels move two ways is cut in two (touching objects)
+  enabled: true             # dense optical flow (OpenCV DIS) at the modelled size, when a region is large enough
+  min_region_area: 200      # smaller regions are never tried (source pixels)
+  min_speed_difference: 1.0 # pixels / frame (source size) between the two groups' mean motions
+  min_separation: 4.5       # that difference over the groups' pooled std (one object's own spread: ~2.7)
+  min_share: 0.2            # each group holds at least this share of the region
+  min_area: 40              # a group's largest piece must have this many source pixels to be a part
+  max_parts: 3              # at most this many parts per region
+  flow_scale: 1             # finest pyramid level of the flow: 0 full size (slow), 1 half, 2 quarter
 classify:                   # pedestrian = small + elongated + upright; everything else is a car
   pedestrian_max_area: 0.03       # share of the frame
   pedestrian_min_elongation: 1.6  # long / short side of the oriented box

@@ -61,8 +61,10 @@ class SplitConfig:
     min_region_area: int = 200  # smaller regions are never split (source pixels)
     min_speed_difference: float = 1.0  # pixels / frame (source size) between the two groups' mean motions
     min_share: float = 0.2  # each group holds at least this share of the region
+    min_separation: float = 4.5  # distance of the two groups' mean motions over their pooled std
     min_area: int = 40  # a part's connected piece smaller than this joins the nearest part (source pixels)
     max_parts: int = 3  # at most this many parts per region
+    flow_scale: int = 1  # finest pyramid level of the optical flow: 0 full size (slow), 1 half, 2 quarter
 
 
 @dataclass
@@ -163,8 +165,11 @@ class ClassicConfig:
         need(sp.min_region_area >= 1, "split.min_region_area", "an integer >= 1", sp.min_region_area)
         need(sp.min_speed_difference > 0 and math.isfinite(sp.min_speed_difference), "split.min_speed_difference",
              "a positive number", sp.min_speed_difference)
+        need(sp.min_separation >= 0 and math.isfinite(sp.min_separation), "split.min_separation", "a number >= 0",
+             sp.min_separation)
         need(0 < sp.min_share <= 0.5, "split.min_share", "a number in (0, 0.5]", sp.min_share)
         need(sp.min_area >= 1, "split.min_area", "an integer >= 1", sp.min_area)
+        need(0 <= sp.flow_scale <= 4, "split.flow_scale", "an integer 0..4", sp.flow_scale)
         need(sp.max_parts >= 2, "split.max_parts", "an integer >= 2", sp.max_parts)
         need(0 < c.pedestrian_max_area <= 1, "classify.pedestrian_max_area", "a share of the frame in (0, 1]", c.pedestrian_max_area)
         need(c.pedestrian_min_elongation >= 1, "classify.pedestrian_min_elongation", "a number >= 1", c.pedestrian_min_elongation)

@@ -5,14 +5,18 @@ that crosses) are one connected region, hence one target with a mask that matche
 limit "Combining Multiple Tracking Modalities for Vehicle Tracking in Traffic Intersections"
 names). On a fixed camera the objects of one region rarely move alike: each frame, dense
 optical flow against the previous frame (OpenCV's DIS flow, at the size the background is
-modelled, about 1 ms for 256x128) gives every foreground pixel a motion vector, and
+modelled; the ultrafast preset refined down to ``flow_scale``, half the size by default, about
+2 ms for 256x128 on one core) gives every foreground pixel a motion vector, and
 :func:`split_by_motion` cuts a region in two when its vectors fall into two groups:
 
 1. 2-means on the region's vectors, started from the extremes along their main axis;
-2. the split is kept when the two centres differ by at least ``min_speed_difference`` pixels per
-   frame (at the source size) and each group holds at least ``min_share`` of the region;
-3. each group's pixels are opened (3x3) and its connected components of at least ``min_area``
-   source pixels become parts; the region's other pixels go to the nearest part;
+2. the split is kept when each group holds at least ``min_share`` of the region and the two
+   centres lie ``min_separation`` pooled within-group deviations apart (a single object's flow
+   varies too, blurred into the background at its rim: 2-means cuts any one spread of vectors
+   at about 2.7 deviations) and at least ``min_speed_difference`` pixels per frame (source size);
+3. each group's pixels are opened (3x3) and its largest connected component, when it has at
+   least ``min_area`` source pixels, becomes a part; the region's other pixels go to the nearest
+   part;
 4. each part is tried again, up to ``max_parts`` parts per region.
 
 A region whose objects move alike (or stand) is left whole. The parts are :class:`Blob` s like
@@ -32,8 +36,10 @@ from segtrack.classic.config import SplitConfig
 class MotionField:
     """Dense flow of consecutive frames at one size (``uint8`` grey ``[h, w]`` in, ``float32 [h, w, 2]`` out)."""
 
-    def __init__(self) -> None:
-        self._flow = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST)
+    def __init__(self, finest_scale: int = 1) -> None:
+        self._flow = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
+        # The presets stop at a quarter of the size: too coarse for a car 20 pixels wide.
+        self._flow.setFinestScale(finest_scale)
         self._previous: np.ndarray | None = None
 
     def next(self, grey: np.ndarray, needed: bool = True) -> np.ndarray | None:
@@ -75,15 +81,33 @@ def two_means(vectors: np.ndarray, iterations: int = 10) -> tuple[np.ndarray, np
     return labels, centres
 
 
+def separation(vectors: np.ndarray, labels: np.ndarray, centres: np.ndarray) -> float:
+    """How far apart the two groups' centres are: their distance over the pooled within-group
+    std along the line through them (2-means cuts one spread of vectors at about 2.7; two
+    objects moving apart give more)."""
+    gap = centres[1] - centres[0]
+    distance = float(np.linalg.norm(gap))
+    if distance == 0.0:
+        return 0.0
+    along = vectors @ (gap / distance)
+    pooled = (np.var(along[labels]) * labels.sum() + np.var(along[~labels]) * (~labels).sum()) / len(along)
+    return distance / max(float(np.sqrt(pooled)), 1e-6)
+
+
 def _parts(crop: np.ndarray, labels: np.ndarray, min_area: int) -> list[np.ndarray]:
-    """Components (``bool`` crops) of each label of ``labels`` inside ``crop``; other pixels to the nearest."""
+    """The largest component (``bool`` crop) of each label of ``labels`` inside ``crop``, other pixels
+    joining the nearest; ``[]`` unless both labels have one of at least ``min_area`` pixels."""
     kernel = np.ones((3, 3), np.uint8)
     parts: list[np.ndarray] = []
     for value in (False, True):
         group = (crop & (labels == value)).astype(np.uint8)
         group = cv2.morphologyEx(group, cv2.MORPH_OPEN, kernel)
         count, comp, stats, _ = cv2.connectedComponentsWithStats(group, connectivity=8)
-        parts += [comp == k for k in range(1, count) if stats[k, cv2.CC_STAT_AREA] >= min_area]
+        if count > 1:
+            # The group's largest piece is the part; slivers along the motion boundary are not.
+            k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+            if stats[k, cv2.CC_STAT_AREA] >= min_area:
+                parts.append(comp == k)
     if len(parts) < 2:
         return []
     taken = np.logical_or.reduce(parts)
@@ -106,7 +130,9 @@ def _split_once(mask: np.ndarray, flow: np.ndarray, cfg: SplitConfig, scale: flo
     vectors = flow[fy, fx].astype(np.float64) / scale
     labels, centres = two_means(vectors)
     share = float(labels.mean())
-    if np.linalg.norm(centres[1] - centres[0]) < cfg.min_speed_difference or min(share, 1 - share) < cfg.min_share:
+    if min(share, 1 - share) < cfg.min_share or np.linalg.norm(centres[1] - centres[0]) < cfg.min_speed_difference:
+        return []
+    if separation(vectors, labels, centres) < cfg.min_separation:
         return []
     y0, x0 = int(ys.min()), int(xs.min())
     crop = mask[y0:int(ys.max()) + 1, x0:int(xs.max()) + 1]

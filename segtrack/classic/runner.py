@@ -118,7 +118,7 @@ def _run_sequence(
     size: tuple[int, int] | None = None
     background: BackgroundModel | None = None
     tracker = ClassicTracker(cfg.tracker)
-    motion = MotionField()
+    motion = MotionField(cfg.split.flow_scale)
     started = time.perf_counter()
     with ExitStack() as stack:
         txt = stack.enter_context(MotsTxtWriter(out / outputs["txt"]))
