@@ -83,7 +83,8 @@ def collect_detections(
     network in memory (:class:`~segtrack.pipeline.LoadedNetwork`).
     The frames stream as in ``segtrack track`` (:func:`segtrack.pipeline.stream_detections`) with
     ``stream``'s options, whose ``None`` values come from what the checkpoint recorded (see
-    :class:`segtrack.pipeline.StreamOptions`). Detections below ``min_score`` are dropped.
+    :class:`segtrack.pipeline.StreamOptions`). Detections below ``min_score`` are dropped (in the
+    network already: no mask is pasted or resized for them).
     """
     loaded = network.load()
     stream.check()
@@ -95,7 +96,8 @@ def collect_detections(
         raise ValueError(f"{root}: no sequences to tune on")
     for src in sources:
         for frame, dets in stream_detections(net, loaded.config, src, settings.window, settings.keep, settings.offset,
-                                             stream.device, stream.half, stream.input_size, settings.mask_threshold):
+                                             stream.device, stream.half, stream.input_size, settings.mask_threshold,
+                                             min_score=min_score):
             collector.add(src.name, frame.index, CompactDetections.from_frame(dets, min_score=min_score))
     return collector
 

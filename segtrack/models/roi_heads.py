@@ -22,7 +22,10 @@ objects, `balanced_subset`). Sampled RoIs labelled background whose box lies mos
 (> `ignore_overlap`) inside the frame's ignore mask become "don't care" (never sampled).
 Association vectors are computed for the same foreground RoIs of every frame; their triplet loss
 runs over the whole window.
-At inference the mask and association branches run on the final detections (after NMS). The
+At inference the mask and association branches run on the final detections (after NMS), less
+those scoring below ``min_output_score`` (default 0: none are left out): a caller whose tracker
+can never use a detection below some score sets it, and the heads, the paste into the frame and
+the resize to the source size skip those detections (they are not returned). The
 box head runs on the final boxes a second time only where something reads its output: the conv5
 map of the C4 layout (the mask head's input) or the RoI vectors of `association_source: roi`.
 In the FPN layout with vectors from the mask, nothing does, and the box head runs once.
@@ -192,6 +195,25 @@ class ClassAgnosticBoxPredictor(nn.Module):
         return self.cls_score(x), self.bbox_pred(x).repeat(1, self.num_classes)
 
 
+def scoring_at_least(
+    boxes: List[Tensor], scores: List[Tensor], labels: List[Tensor], floor: float
+) -> Tuple[List[Tensor], List[Tensor], List[Tensor]]:
+    """Per frame, the detections whose score is ``>= floor``, in their order.
+
+    Scores are compared in float32, as the tracker compares its thresholds (``float32`` scores
+    against a Python float), so a detection the tracker would accept is never left out.
+    """
+    kept_boxes: List[Tensor] = []
+    kept_scores: List[Tensor] = []
+    kept_labels: List[Tensor] = []
+    for b, s, lab in zip(boxes, scores, labels):
+        keep = torch.where(s.float() >= floor)[0]
+        kept_boxes.append(b[keep])
+        kept_scores.append(s[keep])
+        kept_labels.append(lab[keep])
+    return kept_boxes, kept_scores, kept_labels
+
+
 # In eval, the box head runs frame by frame once a window holds more RoIs than this: C4's conv5 on
 # a window of 8 x 1,000 proposals (14x14x1024 each) would hold ~20 GB of activations at once.
 EVAL_BOX_CHUNK = 1024
@@ -206,7 +228,8 @@ class TrackRoIHeads(RoIHeads):
     Training: detections [], losses {loss_classifier, loss_box_reg, loss_mask, loss_association}.
     Eval: per frame {boxes [N,4], labels [N], scores [N], masks [N,1,M,M] probabilities in box
     coordinates (M = 28, or 56 with a refine head; pasted to the image by the transform),
-    embeddings [N, embedding_dim]}, losses {}.
+    embeddings [N, embedding_dim]}, losses {}; detections scoring below ``min_output_score``
+    (an attribute, default 0.0) are left out after NMS, before the mask and association heads.
     """
 
     def __init__(
@@ -258,6 +281,8 @@ class TrackRoIHeads(RoIHeads):
         self.mask_detail = mask_detail
         self.mask_refine = mask_refine
         self.eval_box_chunk: int = EVAL_BOX_CHUNK
+        # Eval: the lowest score a caller can use (its tracker's floor); 0.0 returns every detection.
+        self.min_output_score: float = 0.0
 
     def sample_rois(
         self, proposals: List[Tensor], targets: List[Dict[str, Tensor]]
@@ -423,6 +448,9 @@ class TrackRoIHeads(RoIHeads):
         box_repr, _ = self._box_features(features, proposals, image_shapes)
         class_logits, box_regression = self.box_predictor(box_repr)
         boxes, scores, labels = self.postprocess_detections(class_logits, box_regression, proposals, image_shapes)
+        # after NMS and the top-n cut, so the detections kept are exactly those the full list has above the floor
+        if self.min_output_score > 0.0:
+            boxes, scores, labels = scoring_at_least(boxes, scores, labels, self.min_output_score)
         # mask and association branches on the final boxes (as Mask R-CNN / Track R-CNN at test time);
         # the second box-head pass only where its output is read (C4's conv5 map, RoI vectors)
         if self.mask_roi_pool is None or not self.mask_source:

@@ -7,7 +7,9 @@ Contract (docs/architecture.md, "Network"):
 - `forward(images [T,3,H,W] float in [0,1], targets=None) -> (losses, detections)`.
   Training: the six unweighted losses, detections `[]`. Eval: `{}`, one dict per frame with
   boxes [N,4] (x1y1x2y2, input pixels), labels [N] int64, scores [N], masks [N,1,H,W]
-  probabilities at the input size, embeddings [N,D].
+  probabilities at the input size, embeddings [N,D]. Detections scoring below
+  `roi_heads.min_output_score` (an attribute, default 0.0: none) are left out before the mask
+  and association heads and the paste (a caller sets it to its tracker's lowest threshold).
 - `stream(images, state, keep) -> (detections, state')` (eval only, TorchScript-exported):
   `state` is the temporal state entering frame 0 (`[]` = zeros), `state'` the state after the
   first `keep` frames.

@@ -10,6 +10,13 @@ training all run it, so what validation scores is what users run. For each seque
 3. maps each emitted frame's detections back to the source resolution (:func:`frame_detections`:
    boxes scaled, mask probabilities resized bilinearly, then thresholded).
 
+Score floor. A caller whose tracker can never accept a detection below some score (the lowest
+``score_threshold`` / ``low_score_threshold`` of its tracker configs,
+:func:`segtrack.pipeline.score_floor`) passes it as ``min_score``: those detections are left out
+inside the network (``TrackRoIHeads.min_output_score``: no mask head, association vector or
+paste into the frame for them) and before the resize to the source size, so the tracker gets
+exactly the detections it can use and the tracks do not change.
+
 At most one window of frames is held, so memory stays flat however long the sequence is.
 
 Input size. The network runs at the size its :class:`~segtrack.models.ModelConfig` asks for: with
@@ -34,7 +41,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import time
-from contextlib import nullcontext
+from contextlib import contextmanager, nullcontext
 from dataclasses import asdict, dataclass
 from typing import Any, Iterable, Iterator, Mapping, Protocol, TypeVar
 
@@ -58,6 +65,8 @@ STREAMING_KEY = "streaming"
 # Masks are resized to the source resolution in chunks: 100 detections at 1242x375 in float32
 # would be ~190 MB at once; 16 keep it near 30 MB.
 MASK_CHUNK = 16
+#: The per-detection tensors of a frame's network output (first dimension N).
+DETECTION_KEYS = ("boxes", "labels", "scores", "masks", "embeddings")
 
 
 class HasImage(Protocol):
@@ -160,6 +169,7 @@ def stream_detections(
     input_size: tuple[int, int] | None = None,
     mask_threshold: float = DEFAULT_MASK_THRESHOLD,
     info: dict[str, Any] | None = None,
+    min_score: float = 0.0,
 ) -> Iterator[tuple[FrameT, FrameDetections]]:
     """``(frame, detections at the frame's resolution)`` for every frame of ``frames``, in order.
 
@@ -169,9 +179,11 @@ def stream_detections(
     contract, already on ``device`` and in eval mode. ``half`` runs it under float16 autocast
     (CUDA); an autocast the caller entered (Lightning's mixed precision) stays in force. ``info``
     (if given) receives ``size`` (the source ``(h, w)``), ``input`` (the network's) and
-    ``net_seconds``.
+    ``net_seconds``. Detections scoring below ``min_score`` are left out (the module docstring's
+    "Score floor"; 0.0, the default, keeps every detection).
     """
     check_window(window, keep, offset)
+    min_score = check_min_score(min_score)
     info = {} if info is None else info
     info.setdefault("net_seconds", 0.0)
     emb_dim = int(cfg.embedding_dim)
@@ -190,22 +202,51 @@ def stream_detections(
     autocast = torch.autocast("cuda", dtype=torch.float16) if half else nullcontext()
     cuda = torch.device(device).type == "cuda"
     state: list[torch.Tensor] = []
-    for win in iter_windows(prepared(), window, keep, offset):
-        images = torch.from_numpy(np.stack([small for _, small in win.items]))
-        images = images.to(device).permute(0, 3, 1, 2).float().div_(255.0)
-        t0 = time.perf_counter()
-        with torch.inference_mode(), autocast:
-            detections, state = net.stream(images, state, win.plan.keep)
-        if cuda:
-            torch.cuda.synchronize()
-        info["net_seconds"] += time.perf_counter() - t0
-        if len(detections) != win.plan.length:
-            raise RuntimeError(f"network returned {len(detections)} detection dicts for a window of {win.plan.length} frames")
-        first = win.plan.emit_start - win.plan.start
-        for j, (frame, _small) in enumerate(win.emitted):
-            size = (int(frame.image.shape[0]), int(frame.image.shape[1]))
-            yield frame, frame_detections(detections[first + j], size, info["input"], mask_threshold, emb_dim)
-        del detections, images
+    with network_score_floor(net, min_score):
+        for win in iter_windows(prepared(), window, keep, offset):
+            images = torch.from_numpy(np.stack([small for _, small in win.items]))
+            images = images.to(device).permute(0, 3, 1, 2).float().div_(255.0)
+            t0 = time.perf_counter()
+            with torch.inference_mode(), autocast:
+                detections, state = net.stream(images, state, win.plan.keep)
+            if cuda:
+                torch.cuda.synchronize()
+            info["net_seconds"] += time.perf_counter() - t0
+            if len(detections) != win.plan.length:
+                raise RuntimeError(f"network returned {len(detections)} detection dicts for a window of {win.plan.length} frames")
+            first = win.plan.emit_start - win.plan.start
+            for j, (frame, _small) in enumerate(win.emitted):
+                size = (int(frame.image.shape[0]), int(frame.image.shape[1]))
+                yield frame, frame_detections(detections[first + j], size, info["input"], mask_threshold, emb_dim, min_score)
+            del detections, images
+
+
+def check_min_score(min_score: float) -> float:
+    """``min_score`` as a float in ``[0, 1]`` (a score floor), else ``ValueError`` naming it."""
+    value = float(min_score)
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"min_score must be a score in [0, 1], got {min_score!r}")
+    return value
+
+
+@contextmanager
+def network_score_floor(net: torch.nn.Module, min_score: float) -> Iterator[None]:
+    """Inside the block, ``net.roi_heads.min_output_score`` is ``min_score`` (restored on exit).
+
+    Only a network with that attribute (``SegTrackNet``, eager or scripted) has one; for any other
+    (an exported wrapper) nothing changes and :func:`frame_detections` alone leaves the
+    detections below the floor out.
+    """
+    heads = getattr(net, "roi_heads", None)
+    previous = getattr(heads, "min_output_score", None) if heads is not None else None
+    if not isinstance(previous, float):
+        yield
+        return
+    heads.min_output_score = float(min_score)
+    try:
+        yield
+    finally:
+        heads.min_output_score = previous
 
 
 def frame_detections(
@@ -214,16 +255,21 @@ def frame_detections(
     input_size: tuple[int, int],
     mask_threshold: float,
     emb_dim: int,
+    min_score: float = 0.0,
 ) -> FrameDetections:
     """One frame of network output (at ``input_size``) -> ``FrameDetections`` at ``source_size``.
 
     ``det``: ``boxes [N, 4]``, ``labels [N]``, ``scores [N]``, ``masks [N, 1, h, w]``
-    probabilities, ``embeddings [N, D]``. Boxes are scaled by the size ratio; masks are resized
-    bilinearly (probabilities, so the threshold is applied at the source resolution, like
-    upsampling Mask R-CNN's masks). The one place masks go back to the source size.
+    probabilities, ``embeddings [N, D]``. Detections scoring below ``min_score`` (compared in
+    float32, as the tracker compares) are left out first; the rest keep their order. Boxes are
+    scaled by the size ratio; masks are resized bilinearly (probabilities, so the threshold is
+    applied at the source resolution, like upsampling Mask R-CNN's masks). The one place masks go
+    back to the source size.
     """
     h, w = source_size
     ih, iw = input_size
+    if min_score > 0.0:
+        det = detections_at_least(det, min_score)
     n = int(det["boxes"].shape[0])
     if n == 0:
         emb = det["embeddings"]
@@ -248,3 +294,11 @@ def frame_detections(
         masks=masks,
         embeddings=det["embeddings"].float().cpu().numpy(),
     )
+
+
+def detections_at_least(det: Mapping[str, torch.Tensor], min_score: float) -> Mapping[str, torch.Tensor]:
+    """``det`` (one frame's network output) without the detections scoring below ``min_score``."""
+    keep = torch.where(det["scores"].float() >= min_score)[0]
+    if int(keep.numel()) == int(det["scores"].shape[0]):
+        return det
+    return {key: (value[keep] if key in DETECTION_KEYS else value) for key, value in det.items()}
