@@ -312,3 +312,19 @@ def test_config_is_readable_from_the_scripted_module() -> None:
     assert tracker.kalman is True and tracker.motion_weight == 0.2 and tracker.n_init == 2
     assert tracker.class_ids == [1, 2] and tracker.score_thresholds == [0.85, 0.94] and tracker.keep_alives == [4, 6]
     assert TrackerConfig.from_dict(__import__("yaml").safe_load(tracker.config_yaml)) == config
+
+
+def test_a_sequence_after_reset_gives_the_same_tracks(scripted_default) -> None:
+    tracker = scripted_default
+    frames = [
+        _frame([(0, 0, 10, 10), (5, 5, 20, 20)], [1, 1], [0, 1]),
+        _frame([(1, 0, 11, 10), (6, 5, 21, 20), (30, 0, 40, 30)], [1, 1, 2], [0, 1, 2]),
+        _frame([(2, 0, 12, 10)], [1], [0]),
+    ]
+    runs = []
+    for _ in range(2):
+        tracker.reset()
+        outs = [tracker(*args) for _, args in frames]
+        runs.append([(o["track_ids"].tolist(), o["masks"].numpy().tobytes()) for o in outs])
+        assert len(tracker.crops) == tracker.track_ids.numel() == tracker.mask_boxes.shape[0]
+    assert runs[0] == runs[1]

@@ -21,10 +21,9 @@ which breaks ties as SciPy does. The dot products and 4x4 solves run in torch's 
 instead of NumPy's, so costs and Kalman states can differ from the NumPy tracker's in the last
 bits; a decision differs only when a cost lies that close to a threshold or to another cost.
 
-Masks are kept as full-frame ``bool [T, H, W]`` arrays (one per live track).
+Masks are kept as tight crops with their boxes, so mask work follows the objects' size, not
+the frame's; only the input scan and the returned ``[M, H, W]`` masks are full-frame.
 """
-
-from __future__ import annotations
 
 from typing import Dict, List, Tuple
 
@@ -44,6 +43,92 @@ def _xyxy_to_xyah(boxes: Tensor) -> Tensor:
     return torch.stack([b[:, 0] + 0.5 * w, b[:, 1] + 0.5 * h, w / h, h], dim=1)
 
 
+def _crop_masks(masks: Tensor) -> Tuple[List[Tensor], Tensor, Tensor]:
+    """Tight crops (own copies) of ``bool [N, H, W]`` masks, their boxes ``int64 [N, 4]``
+    (x1, y1, x2, y2, x2/y2 exclusive; ``(0, 0, 0, 0)`` and a ``[0, 0]`` crop for an empty mask, as
+    :class:`~segtrack.tracking.MaskCrop` has them) and their areas ``int64 [N]``."""
+    n = int(masks.shape[0])
+    if n == 0:
+        return [], torch.zeros(0, 4, dtype=torch.int64), torch.zeros(0, dtype=torch.int64)
+    rows = masks.any(2)
+    cols = masks.any(1)
+    height, width = int(masks.shape[1]), int(masks.shape[2])
+    # First and last set row / column from argmax over the flags and over the flipped flags.
+    y1 = rows.to(torch.uint8).argmax(1)
+    y2 = height - rows.flip([1]).to(torch.uint8).argmax(1)
+    x1 = cols.to(torch.uint8).argmax(1)
+    x2 = width - cols.flip([1]).to(torch.uint8).argmax(1)
+    boxes = torch.stack([x1, y1, x2, y2], dim=1).to(torch.int64)
+    boxes = torch.where(rows.any(1).unsqueeze(1), boxes, torch.zeros_like(boxes))
+    crops: List[Tensor] = []
+    areas: List[int] = []
+    box_rows: List[List[int]] = boxes.tolist()
+    for i in range(n):
+        bx1, by1, bx2, by2 = box_rows[i][0], box_rows[i][1], box_rows[i][2], box_rows[i][3]
+        crop = masks[i, by1:by2, bx1:bx2].clone()
+        crops.append(crop)
+        areas.append(int(crop.sum()))
+    return crops, boxes, torch.tensor(areas, dtype=torch.int64)
+
+
+def _intersections(crops_a: List[Tensor], boxes_a: Tensor, crops_b: List[Tensor], boxes_b: Tensor) -> Tensor:
+    """Shared pixels ``int64 [A, B]`` of two lists of tight crops, counted only where their
+    boxes meet, on the boxes' intersection."""
+    out = torch.zeros(len(crops_a), len(crops_b), dtype=torch.int64)
+    if len(crops_a) == 0 or len(crops_b) == 0:
+        return out
+    x1 = torch.maximum(boxes_a[:, 0].unsqueeze(1), boxes_b[:, 0].unsqueeze(0))
+    y1 = torch.maximum(boxes_a[:, 1].unsqueeze(1), boxes_b[:, 1].unsqueeze(0))
+    x2 = torch.minimum(boxes_a[:, 2].unsqueeze(1), boxes_b[:, 2].unsqueeze(0))
+    y2 = torch.minimum(boxes_a[:, 3].unsqueeze(1), boxes_b[:, 3].unsqueeze(0))
+    pairs = torch.nonzero((x2 > x1) & (y2 > y1))
+    if pairs.numel() == 0:
+        return out
+    i, j = pairs[:, 0], pairs[:, 1]
+    rects: List[List[int]] = torch.stack([i, j, x1[i, j], y1[i, j], x2[i, j], y2[i, j], boxes_a[i, 0], boxes_a[i, 1], boxes_b[j, 0], boxes_b[j, 1]], dim=1).tolist()
+    counts: List[int] = []
+    for r in rects:
+        a = crops_a[r[0]][r[3] - r[7] : r[5] - r[7], r[2] - r[6] : r[4] - r[6]]
+        b = crops_b[r[1]][r[3] - r[9] : r[5] - r[9], r[2] - r[8] : r[4] - r[8]]
+        counts.append(int((a & b).sum()))
+    out[i, j] = torch.tensor(counts, dtype=torch.int64)
+    return out
+
+
+def _disjoint_crops(crops: List[Tensor], boxes: Tensor, ranked: List[int]) -> List[Tensor]:
+    """``output.make_disjoint_crops``: a pixel several masks claim stays with the first of them
+    in ``ranked`` (positions into ``crops``, best first); the others lose it. Crops that lose
+    nothing are returned as given."""
+    n = len(crops)
+    out = [c for c in crops]
+    if n < 2:
+        return out
+    rank = [0] * n
+    for position, index in enumerate(ranked):
+        rank[index] = position
+    box_rows: List[List[int]] = boxes.tolist()
+    for i in range(n):
+        ax1, ay1, ax2, ay2 = box_rows[i][0], box_rows[i][1], box_rows[i][2], box_rows[i][3]
+        changed = False
+        mine = crops[i]
+        for j in range(n):
+            if j == i or rank[j] >= rank[i]:
+                continue
+            bx1, by1, bx2, by2 = box_rows[j][0], box_rows[j][1], box_rows[j][2], box_rows[j][3]
+            x1, y1, x2, y2 = max(ax1, bx1), max(ay1, by1), min(ax2, bx2), min(ay2, by2)
+            if x2 <= x1 or y2 <= y1:
+                continue
+            if not changed:
+                mine = crops[i].clone()
+                changed = True
+            # A slice assignment, not ``&=`` on a view: TorchScript compiles the latter out of place.
+            mine[y1 - ay1 : y2 - ay1, x1 - ax1 : x2 - ax1] = (
+                mine[y1 - ay1 : y2 - ay1, x1 - ax1 : x2 - ax1] & ~crops[j][y1 - by1 : y2 - by1, x1 - bx1 : x2 - bx1]
+            )
+        out[i] = mine
+    return out
+
+
 class ScriptedTracker(nn.Module):
     """Online tracker over one sequence, one frame per :meth:`forward` (see the module docstring).
 
@@ -51,6 +136,11 @@ class ScriptedTracker(nn.Module):
     (per-class ones as lists parallel to ``class_ids``) and ``config_yaml`` holds the whole
     config in the YAML layout. Options it cannot reproduce raise ``ValueError`` here.
     """
+
+    # Each track's last mask as its tight crop, placed in the frame by mask_boxes. (Declared
+    # here, evaluated: TorchScript cannot type an empty list, and this module therefore does
+    # not use postponed annotations.)
+    crops: List[Tensor]
 
     def __init__(self, config: TrackerConfig) -> None:
         super().__init__()
@@ -81,6 +171,7 @@ class ScriptedTracker(nn.Module):
         self.low_score_min_iou: float = float(config.low_score_min_iou)
         # The KITTI MOTS "ignore region" id, never given to a track.
         self.ignore_id: int = IGNORE_ID
+        self.crops = []
         self.reset()
 
     # -- state -------------------------------------------------------------------------------
@@ -101,7 +192,10 @@ class ScriptedTracker(nn.Module):
         self.time_since_update = torch.zeros(0, dtype=torch.int64)
         self.confirmed = torch.zeros(0, dtype=torch.bool)
         self.embeddings = torch.zeros(0, 0, dtype=torch.float32)
-        self.masks = torch.zeros(0, 0, 0, dtype=torch.bool)
+        # A new list by slicing: TorchScript makes a literal ``[]`` one shared constant, which
+        # the appends of the next sequence would fill.
+        self.crops = self.crops[:0]
+        self.mask_boxes = torch.zeros(0, 4, dtype=torch.int64)
         self.mask_areas = torch.zeros(0, dtype=torch.int64)
         self.boxes = torch.zeros(0, 4, dtype=torch.float32)
         self.scores = torch.zeros(0, dtype=torch.float32)
@@ -125,25 +219,25 @@ class ScriptedTracker(nn.Module):
         boxes, labels, scores, masks, embeddings = self._check_frame(boxes, labels, scores, masks, embeddings)
         self._predict()
         n = int(labels.shape[0])
-        areas = masks.reshape(n, -1).sum(1) if n > 0 else torch.zeros(0, dtype=torch.int64)
+        crops, mask_boxes, areas = _crop_masks(masks)
         deleted = torch.zeros(self.num_tracks(), dtype=torch.bool)
         for k in range(len(self.class_ids)):
             class_id = self.class_ids[k]
             of_class = (labels == class_id) & (areas >= self.min_mask_areas[k])
             dets = torch.nonzero(of_class & (scores >= self.score_thresholds[k])).reshape(-1)
             tracks = torch.nonzero(self.track_classes == class_id).reshape(-1)
-            matched_t, matched_d, unmatched_t, unmatched_d = self._match(k, tracks, dets, boxes, masks, areas, embeddings)
-            self._update_tracks(matched_t, matched_d, boxes, scores, masks, areas, embeddings)
+            matched_t, matched_d, unmatched_t, unmatched_d = self._match(k, tracks, dets, boxes, crops, mask_boxes, areas, embeddings)
+            self._update_tracks(matched_t, matched_d, boxes, scores, crops, mask_boxes, areas, embeddings)
             if self.low_score_thresholds[k] < self.score_thresholds[k]:
                 low = torch.nonzero(
                     of_class & (scores >= self.low_score_thresholds[k]) & (scores < self.score_thresholds[k])
                 ).reshape(-1)
-                unmatched_t = self._continue_with_low_scores(k, unmatched_t, low, boxes, scores, masks, areas, embeddings)
+                unmatched_t = self._continue_with_low_scores(k, unmatched_t, low, boxes, scores, crops, mask_boxes, areas, embeddings)
             if unmatched_t.numel() > 0:
                 dies = ~self.confirmed[unmatched_t] | (self.time_since_update[unmatched_t] > self.track_keep_alive[unmatched_t])
                 deleted[unmatched_t[dies]] = True
             if unmatched_d.numel() > 0:
-                self._start_tracks(k, unmatched_d, boxes, scores, masks, areas, embeddings)
+                self._start_tracks(k, unmatched_d, boxes, scores, crops, mask_boxes, areas, embeddings)
                 deleted = torch.cat([deleted, torch.zeros(unmatched_d.shape[0], dtype=torch.bool)])
         self._keep(~deleted)
         self.frame_count += 1
@@ -187,7 +281,6 @@ class ScriptedTracker(nn.Module):
                 raise ValueError("ScriptedTracker: masks must have a positive frame size, got {} x {}".format(height, width))
             self.height = height
             self.width = width
-            self.masks = torch.zeros(0, height, width, dtype=torch.bool)
         elif height != self.height or width != self.width:
             raise ValueError(
                 "ScriptedTracker: frame {} has size ({}, {}), the sequence so far ({}, {}); call reset() between sequences".format(
@@ -266,17 +359,20 @@ class ScriptedTracker(nn.Module):
 
     # -- matching ----------------------------------------------------------------------------
 
-    def _mask_iou(self, tracks: Tensor, dets: Tensor, masks: Tensor, areas: Tensor) -> Tensor:
-        """Mask IoU ``float64 [T, N]``: exact pixel counts (float32 sums of 0/1 stay exact below
-        2^24 pixels), one correctly rounded division, 0 where the union is empty."""
-        a = self.masks[tracks].reshape(tracks.shape[0], -1).to(torch.float32)
-        b = masks[dets].reshape(dets.shape[0], -1).to(torch.float32)
-        inter = torch.matmul(a, b.t()).to(torch.int64)
+    def _mask_iou(self, tracks: Tensor, dets: Tensor, crops: List[Tensor], mask_boxes: Tensor, areas: Tensor) -> Tensor:
+        """Mask IoU ``float64 [T, N]`` of the tracks' last masks and the detections
+        (``matching.crop_iou``): pixels counted on the intersection of the tight boxes, one
+        correctly rounded division, 0 where the boxes do not meet or the union is empty."""
+        track_list: List[int] = tracks.tolist()
+        det_list: List[int] = dets.tolist()
+        inter = _intersections(
+            [self.crops[i] for i in track_list], self.mask_boxes[tracks], [crops[j] for j in det_list], mask_boxes[dets]
+        )
         union = self.mask_areas[tracks].unsqueeze(1) + areas[dets].unsqueeze(0) - inter
         iou = inter.to(torch.float64) / union.clamp_min(1).to(torch.float64)
         return torch.where(union > 0, iou, torch.zeros_like(iou))
 
-    def _cost(self, k: int, tracks: Tensor, dets: Tensor, boxes: Tensor, masks: Tensor, areas: Tensor, embeddings: Tensor) -> Tensor:
+    def _cost(self, k: int, tracks: Tensor, dets: Tensor, boxes: Tensor, crops: List[Tensor], mask_boxes: Tensor, areas: Tensor, embeddings: Tensor) -> Tensor:
         """``matching.combined_cost`` of tracks x detections: ``float64 [T, N]``, gated pairs inf."""
         a = self.embeddings[tracks].to(torch.float64)
         b = embeddings[dets].to(torch.float64)
@@ -289,18 +385,18 @@ class ScriptedTracker(nn.Module):
             gated = gated | (mot > 1.0)
             cost = self.motion_weight * mot + (1.0 - self.motion_weight) * app
         if self.mask_iou_weight > 0.0:
-            iou = self._mask_iou(tracks, dets, masks, areas)
+            iou = self._mask_iou(tracks, dets, crops, mask_boxes, areas)
             cost = (1.0 - self.mask_iou_weight) * cost + self.mask_iou_weight * (1.0 - iou)
         return torch.where(gated, torch.full_like(cost, float("inf")), cost)
 
     def _min_cost_matching(
-        self, k: int, tracks: Tensor, dets: Tensor, boxes: Tensor, masks: Tensor, areas: Tensor, embeddings: Tensor
+        self, k: int, tracks: Tensor, dets: Tensor, boxes: Tensor, crops: List[Tensor], mask_boxes: Tensor, areas: Tensor, embeddings: Tensor
     ) -> Tuple[Tensor, Tensor, Tensor, Tensor]:
         """``matching.min_cost_matching``: (matched tracks, their detections, unmatched tracks,
         unmatched detections), all as the caller's indices, matches by ascending track."""
         if tracks.numel() == 0 or dets.numel() == 0:
             return tracks[:0], dets[:0], tracks, dets
-        rows, cols = gated_assignment(self._cost(k, tracks, dets, boxes, masks, areas, embeddings), 1.0)
+        rows, cols = gated_assignment(self._cost(k, tracks, dets, boxes, crops, mask_boxes, areas, embeddings), 1.0)
         free_rows = torch.ones(tracks.shape[0], dtype=torch.bool)
         free_rows[rows] = False
         free_cols = torch.ones(dets.shape[0], dtype=torch.bool)
@@ -308,10 +404,10 @@ class ScriptedTracker(nn.Module):
         return tracks[rows], dets[cols], tracks[free_rows], dets[free_cols]
 
     def _match(
-        self, k: int, tracks: Tensor, dets: Tensor, boxes: Tensor, masks: Tensor, areas: Tensor, embeddings: Tensor
+        self, k: int, tracks: Tensor, dets: Tensor, boxes: Tensor, crops: List[Tensor], mask_boxes: Tensor, areas: Tensor, embeddings: Tensor
     ) -> Tuple[Tensor, Tensor, Tensor, Tensor]:
         if self.matching != "cascade":
-            return self._min_cost_matching(k, tracks, dets, boxes, masks, areas, embeddings)
+            return self._min_cost_matching(k, tracks, dets, boxes, crops, mask_boxes, areas, embeddings)
         # DeepSORT's cascade: tracks seen more recently choose first (matching.matching_cascade).
         levels = self.time_since_update[tracks].clamp_min(1)
         matched_t: List[Tensor] = []
@@ -321,7 +417,7 @@ class ScriptedTracker(nn.Module):
         for level in level_values:
             if free.numel() == 0:
                 break
-            mt, md, _, free = self._min_cost_matching(k, tracks[levels == level], free, boxes, masks, areas, embeddings)
+            mt, md, _, free = self._min_cost_matching(k, tracks[levels == level], free, boxes, crops, mask_boxes, areas, embeddings)
             matched_t.append(mt)
             matched_d.append(md)
         if len(matched_t) == 0:
@@ -334,7 +430,7 @@ class ScriptedTracker(nn.Module):
         return all_t[order], all_d[order], tracks[~is_matched[tracks]], free
 
     def _continue_with_low_scores(
-        self, k: int, unmatched: Tensor, low: Tensor, boxes: Tensor, scores: Tensor, masks: Tensor, areas: Tensor, embeddings: Tensor
+        self, k: int, unmatched: Tensor, low: Tensor, boxes: Tensor, scores: Tensor, crops: List[Tensor], mask_boxes: Tensor, areas: Tensor, embeddings: Tensor
     ) -> Tensor:
         """ByteTrack's second association (``Tracker._continue_with_low_scores``): detections
         ``low`` continue unmatched tracks seen in the previous frame whose last mask they overlap
@@ -342,11 +438,11 @@ class ScriptedTracker(nn.Module):
         candidates = unmatched[self.time_since_update[unmatched] == 1]
         if candidates.numel() == 0 or low.numel() == 0:
             return unmatched
-        cost = self._cost(k, candidates, low, boxes, masks, areas, embeddings)
-        iou = self._mask_iou(candidates, low, masks, areas)
+        cost = self._cost(k, candidates, low, boxes, crops, mask_boxes, areas, embeddings)
+        iou = self._mask_iou(candidates, low, crops, mask_boxes, areas)
         cost = torch.where(iou < self.low_score_min_iou, torch.full_like(cost, float("inf")), cost)
         rows, cols = gated_assignment(cost, 1.0)
-        self._update_tracks(candidates[rows], low[cols], boxes, scores, masks, areas, embeddings)
+        self._update_tracks(candidates[rows], low[cols], boxes, scores, crops, mask_boxes, areas, embeddings)
         is_matched = torch.zeros(self.num_tracks(), dtype=torch.bool)
         is_matched[candidates[rows]] = True
         return unmatched[~is_matched[unmatched]]
@@ -354,7 +450,7 @@ class ScriptedTracker(nn.Module):
     # -- track life cycle --------------------------------------------------------------------
 
     def _update_tracks(
-        self, tracks: Tensor, dets: Tensor, boxes: Tensor, scores: Tensor, masks: Tensor, areas: Tensor, embeddings: Tensor
+        self, tracks: Tensor, dets: Tensor, boxes: Tensor, scores: Tensor, crops: List[Tensor], mask_boxes: Tensor, areas: Tensor, embeddings: Tensor
     ) -> None:
         """Matched tracks take over their detections (``Track.update``), Kalman corrected."""
         if tracks.numel() == 0:
@@ -364,7 +460,11 @@ class ScriptedTracker(nn.Module):
             self.embeddings[tracks] = m * self.embeddings[tracks] + (1.0 - m) * embeddings[dets]
         else:
             self.embeddings[tracks] = embeddings[dets]
-        self.masks[tracks] = masks[dets]
+        track_list: List[int] = tracks.tolist()
+        det_list: List[int] = dets.tolist()
+        for t, d in zip(track_list, det_list):
+            self.crops[t] = crops[d]
+        self.mask_boxes[tracks] = mask_boxes[dets]
         self.mask_areas[tracks] = areas[dets]
         self.boxes[tracks] = boxes[dets]
         self.scores[tracks] = scores[dets]
@@ -375,7 +475,7 @@ class ScriptedTracker(nn.Module):
         if self.kalman:
             self._kalman_update(tracks, boxes[dets], scores[dets])
 
-    def _start_tracks(self, k: int, dets: Tensor, boxes: Tensor, scores: Tensor, masks: Tensor, areas: Tensor, embeddings: Tensor) -> None:
+    def _start_tracks(self, k: int, dets: Tensor, boxes: Tensor, scores: Tensor, crops: List[Tensor], mask_boxes: Tensor, areas: Tensor, embeddings: Tensor) -> None:
         """One new track per detection of ``dets``, in that order (ids skip IGNORE_ID)."""
         ids: List[int] = []
         for _ in range(int(dets.shape[0])):
@@ -393,7 +493,10 @@ class ScriptedTracker(nn.Module):
         self.time_since_update = torch.cat([self.time_since_update, ones * 0])
         self.confirmed = torch.cat([self.confirmed, torch.full([count], self.n_init <= 1, dtype=torch.bool)])
         self.embeddings = torch.cat([self.embeddings, embeddings[dets]])
-        self.masks = torch.cat([self.masks, masks[dets]])
+        det_list: List[int] = dets.tolist()
+        for d in det_list:
+            self.crops.append(crops[d])
+        self.mask_boxes = torch.cat([self.mask_boxes, mask_boxes[dets]])
         self.mask_areas = torch.cat([self.mask_areas, areas[dets]])
         self.boxes = torch.cat([self.boxes, boxes[dets]])
         self.scores = torch.cat([self.scores, scores[dets]])
@@ -417,7 +520,9 @@ class ScriptedTracker(nn.Module):
         self.time_since_update = self.time_since_update[keep]
         self.confirmed = self.confirmed[keep]
         self.embeddings = self.embeddings[keep]
-        self.masks = self.masks[keep]
+        kept: List[int] = torch.nonzero(keep).reshape(-1).tolist()
+        self.crops = [self.crops[i] for i in kept]
+        self.mask_boxes = self.mask_boxes[keep]
         self.mask_areas = self.mask_areas[keep]
         self.boxes = self.boxes[keep]
         self.scores = self.scores[keep]
@@ -436,14 +541,18 @@ class ScriptedTracker(nn.Module):
         else:
             priority = self.scores[live].to(torch.float64)
         order = torch.argsort(-priority, stable=True)
-        out_masks = self.masks[live].clone()
-        claimed = torch.zeros(self.height, self.width, dtype=torch.bool)
+        live_list: List[int] = live.tolist()
         ranked: List[int] = order.tolist()
-        for i in ranked:
-            mine = out_masks[i] & ~claimed
-            out_masks[i] = mine
-            claimed = claimed | mine
-        areas = out_masks.reshape(live.shape[0], -1).sum(1) if live.numel() > 0 else torch.zeros(0, dtype=torch.int64)
+        boxes = self.mask_boxes[live]
+        disjoint = _disjoint_crops([self.crops[i] for i in live_list], boxes, ranked)
+        areas = torch.tensor([int(c.sum()) for c in disjoint], dtype=torch.int64)
+        count = len(live_list)
+        out_masks = torch.zeros(count, self.height, self.width, dtype=torch.bool)
+        box_rows: List[List[int]] = boxes.tolist()
+        for i in range(count):
+            x1, y1, x2, y2 = box_rows[i][0], box_rows[i][1], box_rows[i][2], box_rows[i][3]
+            if x2 > x1:
+                out_masks[i, y1:y2, x1:x2] = disjoint[i]
         classes = self.track_classes[live]
         min_area = torch.zeros_like(classes)
         for k in range(len(self.class_ids)):
