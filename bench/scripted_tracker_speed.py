@@ -1,0 +1,94 @@
+"""Frames/s of the TorchScript tracker (scripted, saved, loaded) vs segtrack.tracking.Tracker.
+
+Both get the same oracle detections (bench/oracle_tracking.py: real KITTI MOTS val ground truth
+with noise) in one process; only the tracker calls are timed (decoding is the detector's cost).
+The scripted tracker takes ``bool [N, H, W]`` frame masks, the NumPy one crops, as each is fed
+in deployment. Each tracker runs ``--repeats`` times over the sequence (reset between); the
+first scripted pass includes TorchScript's profiling warm-up and is reported apart.
+
+    python bench/scripted_tracker_speed.py                      # 0014, 60 frames, noise 0.5
+    python bench/scripted_tracker_speed.py --sequence 0016 --frames 100 --option kalman
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "bench"))
+
+import oracle_tracking  # noqa: E402
+from segtrack.data import read_mots_txt  # noqa: E402
+from segtrack.deploy.scripted_tracker import ScriptedTracker  # noqa: E402
+from segtrack.tracking import Tracker, TrackerConfig  # noqa: E402
+
+OPTIONS = {
+    "default": lambda c: c,
+    "kalman": lambda c: dataclasses.replace(c, kalman=True, motion_weight=0.2),
+    "mask-iou": lambda c: dataclasses.replace(c, mask_iou_weight=0.3),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=oracle_tracking.DEFAULT_DATA)
+    parser.add_argument("--sequence", default="0014")
+    parser.add_argument("--frames", type=int, default=60)
+    parser.add_argument("--noise", type=float, default=0.5)
+    parser.add_argument("--option", choices=sorted(OPTIONS), default="default")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    args = parser.parse_args(argv)
+    if args.frames < 1 or args.repeats < 1:
+        parser.error("--frames and --repeats must be >= 1")
+    path = args.data / "instances_txt" / f"{args.sequence}.txt"
+    if not path.is_file():
+        parser.error(f"--sequence {args.sequence}: {path} not found")
+    torch.set_num_threads(args.threads)
+
+    gt = read_mots_txt(path, name=args.sequence)
+    height, width = gt.image_size
+    noise = oracle_tracking.Noise(0.1, 0.5, 0.7, 1.0).scaled(args.noise)
+    frames = [f.decode(height, width) for f in oracle_tracking.make_oracle_detections(gt, args.frames, noise, seed=0)]
+    inputs = [
+        tuple(torch.from_numpy(a) for a in (d.boxes, d.labels, d.scores, d.masks, d.embeddings)) for d in frames
+    ]
+    config = OPTIONS[args.option](TrackerConfig())
+    with tempfile.TemporaryDirectory() as tmp:
+        saved = Path(tmp) / "tracker.pt"
+        torch.jit.save(torch.jit.script(ScriptedTracker(config)), str(saved))
+        scripted = torch.jit.load(str(saved))
+
+    python_s, scripted_s = [], []
+    for _ in range(args.repeats):
+        tracker = Tracker(config)
+        start = time.perf_counter()
+        for d in frames:
+            tracker.update(d)
+        python_s.append(time.perf_counter() - start)
+        scripted.reset()
+        start = time.perf_counter()
+        for x in inputs:
+            scripted(*x)
+        scripted_s.append(time.perf_counter() - start)
+    n = len(frames)
+    py_fps = n / min(python_s)
+    warm = scripted_s[1:] if len(scripted_s) > 1 else scripted_s
+    sc_fps = n / min(warm)
+    print(f"sequence {args.sequence}, {n} frames, noise {args.noise}, option {args.option}, threads {args.threads}")
+    print(f"python Tracker            {py_fps:8.1f} frames/s (best of {args.repeats})")
+    print(f"ScriptedTracker (loaded)  {sc_fps:8.1f} frames/s (best warm pass); first pass {n / scripted_s[0]:.1f} frames/s")
+    print(f"ratio scripted / python   {sc_fps / py_fps:8.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
