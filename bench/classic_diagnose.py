@@ -33,7 +33,7 @@ import yaml
 
 from segtrack.classic import BackgroundModel, ClassicConfig, ClassicTracker, classify_blobs, extract_blobs
 from segtrack.classic.blobs import clean_foreground
-from segtrack.classic.motion import MotionField, needs_flow, split_by_motion
+from segtrack.classic.motion import MotionField, flow_window, split_by_motion
 from segtrack.data import CAR, PEDESTRIAN, read_mots_txt, read_seqmap
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -130,7 +130,7 @@ def diagnose_sequence(root: Path, name: str, last: int, cfg: ClassicConfig, shee
         blobs = extract_blobs(raw, (h, w), cfg.blobs)
         if cfg.split.enabled:
             grey = cv2.cvtColor(background.resize(image), cv2.COLOR_RGB2GRAY)
-            blobs = split_by_motion(blobs, motion.next(grey, needs_flow(blobs, cfg.split)), cfg.split, background.scale)
+            blobs = split_by_motion(blobs, motion.next(grey, flow_window(blobs, cfg.split, background.scale)), cfg.split, background.scale)
         classify_blobs(blobs, (h, w), cfg.classify)
         tracked = tracker.update(image, blobs)
         fg = cv2.resize(clean_foreground(raw, cfg.blobs), (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)

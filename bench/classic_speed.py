@@ -1,10 +1,10 @@
 """Frames per second of the classic fixed-camera tracker, stage by stage, on a real video.
 
     python bench/classic_speed.py [--video ../shared/data/videos/car-detection.mp4] [--config YAML]
-        [--frames N] [--set section.key=value ...] [--json]
+        [--frames N] [--set section.key=value ...] [--baseline-set section.key=value ...] [--json]
 
 Decodes the video once into memory (decoding is timed on its own), then runs background ->
-blobs -> classes -> tracker over the frames and, separately, the writers of ``segtrack track``
+blobs -> motion split -> classes -> tracker over the frames and, separately, the writers of ``segtrack track``
 (KITTI MOTS txt lines and the overlay video frame). Prints ms/frame per stage and frames/s of
 the tracker alone (wall clock, and by the process's CPU time, which stays meaningful when
 other programs share the cores) and with the writers, with the number of tracks and their lengths.
@@ -25,7 +25,47 @@ import numpy as np
 import yaml
 
 from segtrack.classic import BackgroundModel, ClassicConfig, ClassicTracker, classify_blobs, extract_blobs
+from segtrack.classic.motion import MotionField, flow_window, split_by_motion
 from segtrack.inference.writers import MotsTxtWriter, OverlayRenderer, OverlayVideoWriter
+
+def track_frames(frames: list[np.ndarray], cfg: ClassicConfig) -> dict:
+    """Background -> blobs -> motion split -> classes -> tracker over ``frames``, each stage timed."""
+    h, w = frames[0].shape[:2]
+    times = {"background": 0.0, "blobs": 0.0, "motion": 0.0, "tracker": 0.0}
+    background = BackgroundModel(cfg.background, (h, w))
+    t0 = time.perf_counter()
+    background.bootstrap(frames[: cfg.background.bootstrap_frames])
+    bootstrap = time.perf_counter() - t0
+    tracker = ClassicTracker(cfg.tracker)
+    motion = MotionField(cfg.split.flow_scale)
+    cpu_start = time.process_time()
+    outputs = []
+    lengths: dict[int, int] = {}
+    for image in frames:
+        a = time.perf_counter()
+        fg = background.apply(image)
+        b = time.perf_counter()
+        blobs = extract_blobs(fg, (h, w), cfg.blobs)
+        c = time.perf_counter()
+        if cfg.split.enabled:
+            grey = cv2.cvtColor(background.resize(image), cv2.COLOR_RGB2GRAY)
+            blobs = split_by_motion(blobs, motion.next(grey, flow_window(blobs, cfg.split, background.scale)), cfg.split, background.scale)
+        d = time.perf_counter()
+        classify_blobs(blobs, (h, w), cfg.classify)
+        tracked = tracker.update(image, blobs)
+        e = time.perf_counter()
+        times["background"] += b - a
+        times["blobs"] += c - b
+        times["motion"] += d - c
+        times["tracker"] += e - d
+        outputs.append(tracked)
+        for obj in tracked:
+            lengths[obj.track_id] = lengths.get(obj.track_id, 0) + 1
+    # CPU time of this process: what the stages cost when other programs share the cores.
+    cpu = time.process_time() - cpu_start
+    return {"times": times, "outputs": outputs, "lengths": lengths, "background": background,
+            "bootstrap_s": bootstrap, "cpu_s": cpu}
+
 
 SHARED = Path(os.environ.get("SEGTRACK_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 
@@ -36,6 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--config", default=None)
     parser.add_argument("--frames", type=int, default=None, help="at most this many frames")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    parser.add_argument("--baseline-set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        help="also run the config with these overrides in the same process (e.g. split.enabled=false) "
+                             "and print the speed ratio")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     data = (yaml.safe_load(Path(args.config).read_text()) if args.config else None) or {}
@@ -65,34 +108,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"classic_speed: error: {args.video}: no frames", file=sys.stderr)
         return 2
     h, w = frames[0].shape[:2]
-
-    times = {"background": 0.0, "blobs": 0.0, "tracker": 0.0}
-    background = BackgroundModel(cfg.background, (h, w))
-    t0 = time.perf_counter()
-    background.bootstrap(frames[: cfg.background.bootstrap_frames])
-    bootstrap = time.perf_counter() - t0
-    tracker = ClassicTracker(cfg.tracker)
-    cpu_start = time.process_time()
-    outputs = []
-    lengths: dict[int, int] = {}
-    for image in frames:
-        a = time.perf_counter()
-        fg = background.apply(image)
-        b = time.perf_counter()
-        blobs = extract_blobs(fg, (h, w), cfg.blobs)
-        classify_blobs(blobs, (h, w), cfg.classify)
-        c = time.perf_counter()
-        tracked = tracker.update(image, blobs)
-        d = time.perf_counter()
-        times["background"] += b - a
-        times["blobs"] += c - b
-        times["tracker"] += d - c
-        outputs.append(tracked)
-        for obj in tracked:
-            lengths[obj.track_id] = lengths.get(obj.track_id, 0) + 1
-
-    # CPU time of this process: what the stages cost when other programs share the cores.
-    cpu_tracker = time.process_time() - cpu_start
+    run = track_frames(frames, cfg)
+    times, outputs, lengths, background = run["times"], run["outputs"], run["lengths"], run["background"]
+    bootstrap, cpu_tracker = run["bootstrap_s"], run["cpu_s"]
+    baseline = None
+    if args.baseline_set:
+        base_data = {k: dict(v) for k, v in data.items()}
+        for item in args.baseline_set:
+            key, _, value = item.partition("=")
+            section, _, name = key.partition(".")
+            base_data.setdefault(section, {})[name] = yaml.safe_load(value)
+        baseline = track_frames(frames, ClassicConfig.from_dict(base_data))
     writers = {"txt": 0.0, "overlay": 0.0}
     cpu_writers = time.process_time()
     with tempfile.TemporaryDirectory() as tmp:
@@ -130,6 +156,16 @@ def main(argv: list[str] | None = None) -> int:
         "background_resets": background.resets,
         "background_realignments": background.realignments,
     }
+    if baseline is not None:
+        base_s = sum(baseline["times"].values())
+        result["baseline"] = {
+            "overrides": args.baseline_set,
+            "ms_per_frame": {k: 1000 * v / n for k, v in baseline["times"].items()},
+            "fps_tracker": n / base_s,
+            "fps_tracker_cpu_time": n / baseline["cpu_s"],
+            "tracks": len(baseline["lengths"]),
+            "speed_ratio": base_s / track_s,
+        }
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
@@ -144,6 +180,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"tracks: {result['tracks']} (median length {result['track_length_median']:.0f} frames, "
           f"{result['tracks_over_25_frames']} longer than 25; longest {result['longest_tracks']}); "
           f"background restarts {background.resets}, realignments {background.realignments}")
+    if baseline is not None:
+        b = result["baseline"]
+        print(f"baseline ({', '.join(args.baseline_set)}): tracker {b['fps_tracker']:.0f} frames/s "
+              f"({b['fps_tracker_cpu_time']:.0f} by CPU time), {b['tracks']} tracks; this config runs at "
+              f"{b['speed_ratio']:.2f}x the baseline's speed (same process)")
     return 0
 
 

@@ -33,6 +33,16 @@ from segtrack.classic.blobs import Blob, blob_from_mask
 from segtrack.classic.config import SplitConfig
 
 
+#: A window that holds any frame.
+WHOLE = (0, 1 << 30, 0, 1 << 30)
+
+#: Model pixels of context around the regions that the flow is computed for.
+FLOW_MARGIN = 32
+
+#: At most this many motion vectors of a region go into its 2-means.
+MAX_VECTORS = 2000
+
+
 class MotionField:
     """Dense flow of consecutive frames at one size (``uint8`` grey ``[h, w]`` in, ``float32 [h, w, 2]`` out)."""
 
@@ -42,14 +52,21 @@ class MotionField:
         self._flow.setFinestScale(finest_scale)
         self._previous: np.ndarray | None = None
 
-    def next(self, grey: np.ndarray, needed: bool = True) -> np.ndarray | None:
-        """Flow from the previous frame to ``grey`` (pixels per frame); ``None`` for the first frame,
-        or when not ``needed`` (the frame is still kept for the next call)."""
+    def next(self, grey: np.ndarray, window: tuple[int, int, int, int] | None = WHOLE) -> np.ndarray | None:
+        """Flow from the previous frame to ``grey`` (pixels per frame, ``float32 [h, w, 2]``), computed
+        inside ``window`` ``(y0, y1, x0, x1)`` only (zero elsewhere); ``None`` for the first frame or
+        when ``window`` is ``None`` (the frame is still kept for the next call)."""
         grey = np.ascontiguousarray(grey)
         previous, self._previous = self._previous, grey
-        if not needed or previous is None or previous.shape != grey.shape:
+        if window is None or previous is None or previous.shape != grey.shape:
             return None
-        return self._flow.calc(previous, grey, None)
+        h, w = grey.shape
+        y0, y1, x0, x1 = max(0, window[0]), min(h, window[1]), max(0, window[2]), min(w, window[3])
+        flow = np.zeros((h, w, 2), np.float32)
+        if y1 - y0 >= 16 and x1 - x0 >= 16:
+            flow[y0:y1, x0:x1] = self._flow.calc(np.ascontiguousarray(previous[y0:y1, x0:x1]),
+                                                 np.ascontiguousarray(grey[y0:y1, x0:x1]), None)
+        return flow
 
     def reset(self) -> None:
         self._previous = None
@@ -120,30 +137,28 @@ def _parts(crop: np.ndarray, labels: np.ndarray, min_area: int) -> list[np.ndarr
     return parts
 
 
-def _split_once(mask: np.ndarray, flow: np.ndarray, cfg: SplitConfig, scale: float) -> list[np.ndarray]:
-    """``mask`` cut in its two motion groups' components, or ``[]`` when its pixels move alike."""
+def _split_once(mask: np.ndarray, offset: tuple[int, int], flow: np.ndarray, cfg: SplitConfig, scale: float) -> list[np.ndarray]:
+    """``mask`` (a crop whose top-left pixel is ``offset`` = ``(x, y)`` in the source frame) cut in
+    its two motion groups' parts (crops alike), or ``[]`` when its pixels move alike."""
     ys, xs = np.nonzero(mask)
     if ys.size < 2 * cfg.min_area:
         return []
-    fy = np.minimum((ys * scale).astype(np.int64), flow.shape[0] - 1)
-    fx = np.minimum((xs * scale).astype(np.int64), flow.shape[1] - 1)
+    fy = np.minimum(((ys + offset[1]) * scale).astype(np.int64), flow.shape[0] - 1)
+    fx = np.minimum(((xs + offset[0]) * scale).astype(np.int64), flow.shape[1] - 1)
     vectors = flow[fy, fx].astype(np.float64) / scale
-    labels, centres = two_means(vectors)
+    # 2-means on at most MAX_VECTORS of them (a car at 768x432 has ~10,000), then every pixel
+    # to the nearer centre.
+    sample = vectors[:: max(1, -(-len(vectors) // MAX_VECTORS))]
+    sample_labels, centres = two_means(sample)
+    labels = ((vectors - centres[1]) ** 2).sum(axis=1) < ((vectors - centres[0]) ** 2).sum(axis=1)
     share = float(labels.mean())
     if min(share, 1 - share) < cfg.min_share or np.linalg.norm(centres[1] - centres[0]) < cfg.min_speed_difference:
         return []
-    if separation(vectors, labels, centres) < cfg.min_separation:
+    if separation(sample, sample_labels, centres) < cfg.min_separation:
         return []
-    y0, x0 = int(ys.min()), int(xs.min())
-    crop = mask[y0:int(ys.max()) + 1, x0:int(xs.max()) + 1]
-    label_crop = np.zeros(crop.shape, bool)
-    label_crop[ys - y0, xs - x0] = labels
-    out = []
-    for piece in _parts(crop, label_crop, cfg.min_area):
-        full = np.zeros_like(mask)
-        full[y0:y0 + crop.shape[0], x0:x0 + crop.shape[1]] = piece
-        out.append(full)
-    return out
+    label_crop = np.zeros(mask.shape, bool)
+    label_crop[ys, xs] = labels
+    return _parts(mask, label_crop, cfg.min_area)
 
 
 def split_mask(mask: np.ndarray, flow: np.ndarray, cfg: SplitConfig, scale: float) -> list[np.ndarray]:
@@ -152,16 +167,27 @@ def split_mask(mask: np.ndarray, flow: np.ndarray, cfg: SplitConfig, scale: floa
 
     ``flow`` is ``float32 [h, w, 2]`` at the model size, ``scale`` = model / source size.
     """
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if rows.size == 0:
+        return [mask]
+    y0, y1, x0, x1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
     done: list[np.ndarray] = []
-    todo = [mask]
+    todo = [mask[y0:y1, x0:x1]]
     while todo:
         part = todo.pop(0)
-        pieces = _split_once(part, flow, cfg, scale) if len(done) + len(todo) + 2 <= cfg.max_parts else []
+        pieces = _split_once(part, (x0, y0), flow, cfg, scale) if len(done) + len(todo) + 2 <= cfg.max_parts else []
         if pieces and len(done) + len(todo) + len(pieces) <= cfg.max_parts:
             todo = pieces + todo
         else:
             done.append(part)
-    return done
+    if len(done) == 1:
+        return [mask]
+    out = []
+    for piece in done:
+        full = np.zeros_like(mask)
+        full[y0:y1, x0:x1] = piece
+        out.append(full)
+    return out
 
 
 def split_by_motion(blobs: list[Blob], flow: np.ndarray | None, cfg: SplitConfig, scale: float) -> list[Blob]:
@@ -174,6 +200,18 @@ def split_by_motion(blobs: list[Blob], flow: np.ndarray | None, cfg: SplitConfig
 def needs_flow(blobs: list[Blob], cfg: SplitConfig) -> bool:
     """Whether any region is large enough to be tried (the flow is computed only then)."""
     return cfg.enabled and any(b.area >= cfg.min_region_area for b in blobs)
+
+
+def flow_window(blobs: list[Blob], cfg: SplitConfig, scale: float) -> tuple[int, int, int, int] | None:
+    """``(y0, y1, x0, x1)`` at the model size around every region large enough to be tried (plus
+    :data:`FLOW_MARGIN`), or ``None`` when there is none: the flow is computed there only."""
+    boxes = [b.box for b in blobs if b.area >= cfg.min_region_area] if cfg.enabled else []
+    if not boxes:
+        return None
+    union = np.stack(boxes)
+    x0, y0 = union[:, 0].min() * scale, union[:, 1].min() * scale
+    x1, y1 = union[:, 2].max() * scale, union[:, 3].max() * scale
+    return (int(y0) - FLOW_MARGIN, int(np.ceil(y1)) + FLOW_MARGIN, int(x0) - FLOW_MARGIN, int(np.ceil(x1)) + FLOW_MARGIN)
 
 
 def split_regions(blobs: list[Blob], flow: np.ndarray, cfg: SplitConfig, scale: float) -> list[Blob]:

@@ -29,7 +29,7 @@ from segtrack.classic.background import BackgroundModel
 from segtrack.classic.blobs import extract_blobs
 from segtrack.classic.classify import classify_blobs
 from segtrack.classic.config import ClassicConfig
-from segtrack.classic.motion import MotionField, needs_flow, split_by_motion
+from segtrack.classic.motion import MotionField, flow_window, split_by_motion
 from segtrack.classic.tracker import ClassicTracker
 from segtrack.data import CAR, CLASS_NAMES, PEDESTRIAN
 from segtrack.inference.progress import FrameProgress
@@ -144,7 +144,7 @@ def _run_sequence(
             blobs = extract_blobs(fg, (h, w), cfg.blobs)
             if cfg.split.enabled:
                 grey = cv2.cvtColor(background.resize(frame.image), cv2.COLOR_RGB2GRAY)
-                flow = motion.next(grey, needs_flow(blobs, cfg.split))
+                flow = motion.next(grey, flow_window(blobs, cfg.split, background.scale))
                 blobs = split_by_motion(blobs, flow, cfg.split, background.scale)
             classify_blobs(blobs, (h, w), cfg.classify)
             t2 = time.perf_counter()
