@@ -39,6 +39,14 @@ the work is fixed as in ``bench/model_speed.py``: ``SegTrackNet.fix_workload`` (
 proposals and ``--detections`` detections per frame) and a tracker that keeps every detection
 (score thresholds 0). The numbers are "this machine, this size, this workload".
 
+``--score-floor F`` measures the tracker's score floor on that workload: every configuration
+runs a second time (column ``<name>@F``, same weights, interleaved with the first) whose tracker
+thresholds are ``F`` and whose network (``TrackRoIHeads.min_output_score``) and
+``frame_detections`` leave the detections below ``F`` out, as a run does for its tracker's lowest
+threshold; ``detections_kept_per_frame`` says how many of the ``--detections`` remained. Untrained
+scores lie near 1 / num_classes, so ``F`` there picks a share of the fixed workload, not a
+trained network's; ``bench/mask_paste.py --checkpoint`` measures a trained one.
+
     python bench/stage_profile.py                                    # cfg1 and cfg9, 375x1242, T=8
     python bench/stage_profile.py --height 64 --width 128 --window 2 --reps 1 --json
     python bench/stage_profile.py --device cuda --half --config cfg9 configs/kitti_mots/table3_cfg1.yaml
@@ -186,6 +194,12 @@ class StageClock:
         return out
 
 
+def tracker_keeping(floor: float) -> dict[str, Any]:
+    """The tracker config of the workload: every detection scoring ``>= floor`` is kept."""
+    classes = {name: dict(options, score_threshold=floor) for name, options in TRACK_EVERYTHING["classes"].items()}
+    return {"classes": classes}
+
+
 def instrument(model: torch.nn.Module, clock: StageClock) -> None:
     heads = model.roi_heads
     clock.wrap(model, "stream", "network_other", "SegTrackNet.stream")
@@ -227,11 +241,12 @@ class Profiled:
     """One configuration: its instrumented network, PONO twin, tracker and writers."""
 
     def __init__(self, name: str, cfg: ModelConfig, args: argparse.Namespace, device: torch.device, out: Path,
-                 stack: ExitStack) -> None:
-        self.name, self.cfg, self.args, self.device = name, cfg, args, device
+                 stack: ExitStack, floor: float = 0.0) -> None:
+        self.name, self.cfg, self.args, self.device, self.floor = name, cfg, args, device, floor
         torch.manual_seed(0)
         self.model = build_model(cfg).to(device).eval()
         self.model.fix_workload(args.rois, args.detections)
+        self.model.roi_heads.min_output_score = floor
         self.plain_backbone: torch.nn.Module | None = None
         if cfg.pono_stages:
             torch.manual_seed(0)
@@ -244,7 +259,7 @@ class Profiled:
         self.keep, self.offset = default_keep(cfg, args.window)
         self.clock = StageClock(lambda: _sync(device))
         instrument(self.model, self.clock)
-        self.tracker = Tracker(TrackerConfig.from_dict(TRACK_EVERYTHING))
+        self.tracker = Tracker(TrackerConfig.from_dict(tracker_keeping(floor)))
         self.video = Video(args.video)
         self.txt = stack.enter_context(MotsTxtWriter(out / f"{name}.txt"))
         self.renderer = OverlayRenderer()
@@ -253,6 +268,7 @@ class Profiled:
         self.state: list[torch.Tensor] = []
         self.written = 0  # txt lines (tracked objects) over every window, warm-up included
         self.source_size: tuple[int, int] | None = None
+        self.kept: list[int] = []  # detections per emitted frame left after the score floor
 
     def rep(self) -> dict[str, float]:
         """One window through the whole path: ms per frame of every stage."""
@@ -282,14 +298,16 @@ class Profiled:
         if len(detections) != t:
             raise SystemExit(f"stage_profile: {self.name}: stream returned {len(detections)} frames for a window of {t}")
         got = [int(d["boxes"].shape[0]) for d in detections]
-        if any(g != args.detections for g in got):
+        if self.floor <= 0.0 and any(g != args.detections for g in got):
             raise SystemExit(f"stage_profile: {self.name}: {got} detections per frame, expected {args.detections}")
+        self.kept.extend(got[self.offset:self.offset + self.keep])
 
         convert = track = write = 0.0
         emb_dim = int(self.cfg.embedding_dim)
         for j in range(self.offset, self.offset + self.keep):
             start = time.perf_counter()
-            dets = frame_detections(detections[j], (h, w), (args.height, args.width), DEFAULT_MASK_THRESHOLD, emb_dim)
+            dets = frame_detections(detections[j], (h, w), (args.height, args.width), DEFAULT_MASK_THRESHOLD, emb_dim,
+                                    self.floor)
             convert += time.perf_counter() - start
             start = time.perf_counter()
             tracked = self.tracker.update(dets)
@@ -348,9 +366,13 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     names = [n for n, _ in specs]
     if len(set(names)) != len(names):
         raise SystemExit(f"stage_profile: --config names repeat ({names}); each configuration needs its own column")
+    columns = [(n, cfg, 0.0) for n, cfg in specs]
+    if args.score_floor > 0.0:
+        columns += [(f"{n}@{args.score_floor:g}", cfg, args.score_floor) for n, cfg in specs]
+        names = [n for n, _, _ in columns]
     samples: dict[str, list[dict[str, float]]] = {n: [] for n in names}
     with tempfile.TemporaryDirectory(prefix="stage_profile.") as tmp, ExitStack() as stack:
-        runs = [Profiled(n, cfg, args, device, Path(tmp), stack) for n, cfg in specs]
+        runs = [Profiled(n, cfg, args, device, Path(tmp), stack, floor) for n, cfg, floor in columns]
         for _ in range(args.warmup):
             for run in runs:
                 run.rep()
@@ -359,6 +381,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
                 samples[run.name].append(run.rep())
         missing = sorted({m for run in runs for m in run.clock.missing})
         written = {run.name: run.written for run in runs}
+        kept = {run.name: round(sum(run.kept) / max(1, len(run.kept)), 2) for run in runs}
         windows = {run.name: {"window": args.window, "keep": run.keep, "offset": run.offset} for run in runs}
         source = list(runs[0].source_size or (0, 0))
     configs = {n: {s: round(min(r[s] for r in samples[n]), 4) for s in STAGES} for n in names}
@@ -370,6 +393,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         "half": bool(args.half),
         "rois": args.rois,
         "detections": args.detections,
+        "score_floor": args.score_floor,
+        "detections_kept_per_frame": kept,
         "reps": args.reps,
         "threads": torch.get_num_threads(),
         "windows": windows,
@@ -394,6 +419,9 @@ def print_table(result: dict[str, Any]) -> None:
           f"{result['rois']} RoIs / {result['detections']} detections per frame, min over {result['reps']} reps")
     print("windows: " + ", ".join(f"{n} keep {v['keep']} of {v['window']}" for n, v in result["windows"].items())
           + " (network ms are per emitted frame)")
+    if result["score_floor"] > 0.0:
+        print(f"score floor {result['score_floor']}: detections kept per frame "
+              + ", ".join(f"{n} {k}" for n, k in result["detections_kept_per_frame"].items()))
     base = names[0]
     ratio_cols = [f"{n}/{base}" for n in names[1:]]
     header = f"{'stage':<18}" + "".join(f"{n:>12}" for n in names) + "".join(f"{c:>14}" for c in ratio_cols)
@@ -428,11 +456,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--device", default="cpu", help="cpu or cuda[:i]")
     parser.add_argument("--half", action="store_true", help="float16 autocast (CUDA only), as infer.py --half")
     parser.add_argument("--video", type=Path, default=DEFAULT_VIDEO, help="video to decode (default: the real sample video)")
+    parser.add_argument("--score-floor", type=float, default=0.0, metavar="F",
+                        help="tracker threshold F; the network and the resize leave detections below F out "
+                             "(default 0: every detection)")
     parser.add_argument("--json", action="store_true", help="print the result as JSON only")
     args = parser.parse_args(argv)
     for name in ("height", "width", "window", "rois", "detections", "reps"):
         if getattr(args, name) < 1:
             parser.error(f"--{name} must be >= 1, got {getattr(args, name)}")
+    if not 0.0 <= args.score_floor <= 1.0:
+        parser.error(f"--score-floor must be a score in [0, 1], got {args.score_floor}")
     if args.warmup < 0:
         parser.error(f"--warmup must be >= 0, got {args.warmup}")
     if args.detections > 2 * args.rois:

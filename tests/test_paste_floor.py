@@ -9,13 +9,16 @@ around 1/3, so the median score splits the detections in two).
 
 from __future__ import annotations
 
+import importlib.util
 import itertools
+import json
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 import torch
+import yaml
 
 from segtrack.inference.sources import VideoSource
 from segtrack.models import TINY, build_model
@@ -151,3 +154,43 @@ def test_frame_detections_floor_alone_for_networks_without_the_attribute() -> No
 def test_min_score_outside_zero_one_is_refused(bad: float) -> None:
     with pytest.raises(ValueError, match="min_score must be a score in"):
         check_min_score(bad)
+
+
+def _load_bench(name: str):
+    path = Path(__file__).resolve().parents[1] / "bench" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_stage_profile_floor_column_reaches_the_network(car_video: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    stage_profile = _load_bench("stage_profile")
+    argv = ["--config", "cfg9", "--height", "64", "--width", "128", "--window", "2", "--reps", "1", "--warmup", "0",
+            "--rois", "4", "--detections", "4", "--video", str(car_video), "--score-floor", "1.0", "--json"]
+    assert stage_profile.main(argv) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert list(result["configs"]) == ["cfg9", "cfg9@1"]
+    # no softmax score reaches 1.0: the floor column's network returned nothing, the other everything
+    assert result["detections_kept_per_frame"] == {"cfg9": 4.0, "cfg9@1": 0.0}
+    assert result["objects_written"]["cfg9@1"] == 0 and result["objects_written"]["cfg9"] > 0
+
+
+def test_layout_study_configs_change_only_layout_seed_and_paths(tmp_path: Path) -> None:
+    layout_study = _load_bench("layout_study")
+    base_path = Path(__file__).resolve().parents[1] / "configs" / "replay_cpu.yaml"
+    base = yaml.safe_load(base_path.read_text())
+    assert layout_study.main(["configs", "--out", str(tmp_path), "--layouts", "fpn", "--seeds", "1",
+                              "--score-threshold", "0.5"]) == 0
+    cfg = yaml.safe_load((tmp_path / "replay_fpn_s1.yaml").read_text())
+    assert (cfg["seed_everything"], cfg["run_name"]) == (1, "replay-fpn-s1")
+    assert cfg["model"]["init_args"]["network"] == {**base["model"]["init_args"]["network"], "layout": "fpn"}
+    replay = cfg["data"]["init_args"]["generate_replay"]
+    assert Path(replay["annotations_dir"]).is_absolute() and Path(replay["annotations_dir"]).is_dir()
+    assert Path(cfg["model"]["init_args"]["tracker_config"]).is_file()
+    assert cfg["trainer"] == base["trainer"] and cfg["data"]["init_args"]["window"] == base["data"]["init_args"]["window"]
+    tracker = yaml.safe_load((tmp_path / "tracker_fixed.yaml").read_text())
+    assert {c["score_threshold"] for c in tracker["classes"].values()} == {0.5}
+    with pytest.raises(SystemExit, match="exist \\(pass --overwrite"):
+        layout_study.main(["configs", "--out", str(tmp_path), "--layouts", "fpn", "--seeds", "1"])
