@@ -6,6 +6,13 @@ trained checkpoint on labelled sequences, and write them as a tracker YAML for `
     segtrack track --checkpoint ckpt --tracker tracker.yaml --source DATA --seqmap DATA/seqmaps/val.seqmap --out runs/val
 
 Tune on training sequences, report on held-out ones (see :mod:`segtrack.inference.tune`).
+
+``--method classic`` tunes the fixed-camera tracker instead (no checkpoint): coordinate ascent
+over its main knobs (``--grid section.key=v1,v2``, default :data:`segtrack.classic.tune.DEFAULT_GRID`)
+from ``--config`` (default: the built-in defaults), and writes the best classic YAML for
+``segtrack track --method classic --config``:
+
+    segtrack tune --method classic --root DATA --seqmap DATA/seqmaps/train.seqmap --out classic.yaml
 """
 
 from __future__ import annotations
@@ -24,10 +31,20 @@ from segtrack.utils.atomic import atomic_write_text, check_outside_inputs
 # `segtrack tune --help` reads its candidate defaults from segtrack.inference.tune.
 
 
+#: The options only --method network reads, with their defaults (filled by add_arguments).
+_NETWORK_DEFAULTS: dict = {}
+_NETWORK_ONLY = ("checkpoint", "tracker", "thresholds", "low_thresholds", "distances", "overlap_priorities", "window",
+                 "device", "input_size", "iou_rule")
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from segtrack.inference.tune import DEFAULT_DISTANCES, DEFAULT_THRESHOLDS
 
-    parser.add_argument("--checkpoint", required=True, metavar="CKPT", help="segtrack checkpoint (.ckpt) written by training")
+    parser.add_argument("--method", choices=("network", "classic"), default="network",
+                        help="network (default: thresholds of a trained checkpoint's tracker) or classic (the main "
+                             "knobs of the fixed-camera tracker, no checkpoint; see --config and --grid)")
+    parser.add_argument("--checkpoint", metavar="CKPT", help="segtrack checkpoint (.ckpt) written by training "
+                        "(required with --method network)")
     parser.add_argument("--root", required=True, metavar="DIR", help="labelled dataset root (image_02/, instances_txt/ or instances/)")
     parser.add_argument("--seqmap", metavar="FILE", default=None, help="sequences and frame ranges to tune on (default: every sequence)")
     parser.add_argument("--out", required=True, metavar="YAML", help="tracker config to write (refused if it exists, unless --overwrite)")
@@ -51,6 +68,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="evaluation matching rule (default trackeval: IoU >= 0.5)")
     parser.add_argument("--json", metavar="FILE", default=None, help="also write every trial as JSON")
     parser.add_argument("--overwrite", action="store_true", help="replace existing --out / --json files")
+    parser.add_argument("--config", metavar="YAML", default=None,
+                        help="--method classic: the classic config to start from (default: the built-in defaults)")
+    parser.add_argument("--grid", action="append", default=[], metavar="SECTION.KEY=V1,V2",
+                        help="--method classic: a knob and its candidate values (repeatable; default: the main knobs, "
+                             "see segtrack.classic.tune.DEFAULT_GRID)")
+    _NETWORK_DEFAULTS.update({name: parser.get_default(name) for name in _NETWORK_ONLY})
 
 
 def format_trials(result) -> str:
@@ -62,7 +85,69 @@ def format_trials(result) -> str:
     return "\n".join(lines)
 
 
+def parse_grid(items: list[str]) -> dict[str, list]:
+    """``--grid section.key=v1,v2`` values (YAML scalars) by key; a malformed item is a ``CommandError``."""
+    import yaml
+
+    grid: dict[str, list] = {}
+    for item in items:
+        key, _, values = item.partition("=")
+        if "." not in key or not values:
+            raise CommandError(f"--grid {item}: expected SECTION.KEY=V1,V2,...")
+        try:
+            grid[key] = [yaml.safe_load(v) for v in values.split(",") if v != ""]
+        except yaml.YAMLError as err:
+            raise CommandError(f"--grid {item}: a value is not a YAML scalar ({err})") from None
+    return grid
+
+
+def run_classic(args: argparse.Namespace) -> int:
+    """``--method classic``: coordinate ascent over the classic tracker's knobs; writes the best YAML."""
+    import yaml
+
+    from segtrack.classic.config import ClassicConfig
+    from segtrack.classic.tune import DEFAULT_GRID, sweep
+
+    given = [f"--{name.replace('_', '-')}" for name, default in _NETWORK_DEFAULTS.items() if getattr(args, name) != default]
+    if given:
+        raise CommandError(f"{', '.join(given)}: network options; --method classic tunes without a checkpoint "
+                           "(use --config and --grid)")
+    out = Path(args.out)
+    targets = [out] + ([Path(args.json)] if args.json else [])
+    for path, flag in zip(targets, ("--out", "--json")):
+        check_outside_inputs(path, [args.config, args.seqmap], what=flag)
+        if path.exists() and not args.overwrite:
+            raise FileExistsError(f"output {path} exists; pass --overwrite to replace it")
+        if path.exists() and path.is_dir():
+            raise CommandError(f"{path}: is a folder; expected a file name to write")
+    base = ClassicConfig.from_yaml(args.config).to_dict() if args.config else {}
+    grid = parse_grid(args.grid) or DEFAULT_GRID
+    result = sweep(args.root, args.seqmap, base, grid, max_frames=args.max_frames, log=print)
+    chosen = ClassicConfig.from_dict(result.config)
+    header = (f"# segtrack tune --method classic on {args.root}"
+              f"{' (' + str(args.seqmap) + ')' if args.seqmap else ''}, {len(result.trials)} trials, {result.frames} frames\n"
+              f"# mean of car and pedestrian sMOTSA: start {result.start:.2f} -> chosen {result.objective:.2f}\n")
+    atomic_write_text(out, header + yaml.safe_dump(chosen.to_dict(), sort_keys=False))
+    if args.json:
+        atomic_write_text(Path(args.json), json.dumps(result.to_dict(), indent=2) + "\n")
+    changed = {k: v for k, v in _flat(result.config).items() if _flat(base).get(k, _flat(ClassicConfig().to_dict()).get(k)) != v}
+    print(f"wrote {out}; changed from the start: {changed or 'nothing'}; mean sMOTSA {result.start:.2f} -> {result.objective:.2f}")
+    return 0
+
+
+def _flat(config: dict) -> dict:
+    return {f"{s}.{k}": v for s, values in config.items() for k, v in values.items()}
+
+
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, "method", "network") == "classic":
+        return run_classic(args)
+    if not args.checkpoint:
+        raise CommandError("--checkpoint is required (with --method network, the default)")
+    return run_network(args)
+
+
+def run_network(args: argparse.Namespace) -> int:
     from segtrack.inference.tune import tune_checkpoint
     from segtrack.pipeline import StreamOptions
     from segtrack.tracking.config import OVERLAP_PRIORITIES
