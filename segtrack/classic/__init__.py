@@ -4,11 +4,13 @@ The method of "Combining Multiple Tracking Modalities for Vehicle Tracking in Tr
 Intersections" (Veeraraghavan and Papanikolopoulos), one stage per module, in data-flow order:
 :mod:`~segtrack.classic.background` (adaptive mixture of Gaussians) ->
 :mod:`~segtrack.classic.blobs` (morphology, connected components, oriented boxes) ->
+:mod:`~segtrack.classic.motion` (a region whose pixels move two ways is cut in two) ->
 :mod:`~segtrack.classic.classify` (car or pedestrian from size and shape) ->
 :mod:`~segtrack.classic.tracker` (association: Hungarian or :mod:`~segtrack.classic.jpda`; the
 :mod:`~segtrack.classic.meanshift` colour cue; the :mod:`~segtrack.classic.ekf` that fuses them).
 :func:`track_classic_source` runs it over any source ``segtrack track`` reads and writes the same
-outputs; no checkpoint, no training.
+outputs; no checkpoint, no training. :mod:`~segtrack.classic.tune` picks its knobs on labelled
+sequences (``segtrack tune --method classic``).
 """
 
 from segtrack.classic.background import BackgroundModel

@@ -6,12 +6,14 @@ optional PNG instance maps, overlay video, ``run.seqmap``, ``summary.json``), sa
 folder, because the tracker emits the same :class:`segtrack.tracking.TrackedObject` stream.
 
 Per sequence the first ``background.bootstrap_frames`` frames are held (the background starts
-from their median), then every frame goes background -> blobs -> classes -> tracker -> writers.
+from their median), then every frame goes background -> blobs -> motion split (optical flow
+against the previous frame, when a region is large enough) -> classes -> tracker -> writers.
 ``summary.json`` has the network runner's keys where they apply (``frames``, ``fps``, ``tracks``,
 ``sequences`` with ``frames``, ``size``, ``tracks``, ``objects``, ``skipped_frames``,
 ``frames_lost``, ``ended_early``, ``outputs``), plus ``method: "classic"``, the resolved
 ``config``, per sequence ``track_lengths`` (frames output per track id), ``background_resets``
-``background_realignments`` and ``stage_seconds`` (background, blobs, tracker, writers).
+``background_realignments`` and ``stage_seconds`` (background, blobs with the motion split,
+tracker, writers).
 """
 
 from __future__ import annotations
