@@ -1,7 +1,7 @@
 """``segtrack export``: write a trained checkpoint as one TorchScript file for deployment.
 
     segtrack export --checkpoint CKPT --out model.pt [--height H --width W] [--half] [--window T]
-                    [--device cpu|cuda] [--tracker YAML] [--no-verify] [--overwrite]
+                    [--device cpu|cuda] [--tracker YAML] [--with-tracker] [--no-verify] [--overwrite]
 
 ``--height``/``--width`` below the network's smallest usable side (the larger of the coarsest
 stride its RoI heads read and the side of its smallest anchor box; 32 for the demo's network) are
@@ -11,6 +11,11 @@ The file takes windows ``[T, 3, H, W]`` of uint8/float RGB frames plus the tempo
 returns per-frame detections and the new state (see :mod:`segtrack.deploy.deployed_module`);
 ``meta.json`` inside records classes, normalisation, window, input size, tracker defaults and the
 configs. ``python -m segtrack.deploy.run_exported --model model.pt ...`` tracks a video with it.
+
+``--with-tracker`` writes network + tracker as one file instead (the tracker built from
+``--tracker``, else the checkpoint's config): it takes source-resolution frames and returns tracks
+(see :mod:`segtrack.deploy.tracked_module`); ``python -m segtrack.deploy.run_tracked`` and the
+C++ program in ``deploy/cpp`` run it.
 """
 
 from __future__ import annotations
@@ -33,7 +38,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--half", action="store_true", help="float16 weights (runs on CUDA; on CPU the file builds and loads)")
     parser.add_argument("--window", type=positive_int, default=8, metavar="T", help="window length = longest window accepted (default 8)")
     parser.add_argument("--device", default="cpu", help="device to script and verify on: cpu, cuda or cuda:N (default cpu)")
-    parser.add_argument("--tracker", metavar="YAML", default=None, help="tracker defaults to store (default: the checkpoint's)")
+    parser.add_argument("--tracker", metavar="YAML", default=None,
+                        help="tracker config to store, or with --with-tracker to build in (default: the checkpoint's)")
+    parser.add_argument("--with-tracker", action="store_true",
+                        help="one file with network + tracker: source-resolution frames in, tracks out")
     parser.add_argument("--no-verify", action="store_true", help="skip running the exported file against the eager network")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
 
@@ -46,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
     device = checked_device(args.device)
     try:
         options = ExportOptions(window=args.window, height=args.height, width=args.width, half=args.half,
-                                device=device, verify=not args.no_verify, overwrite=args.overwrite)
+                                device=device, verify=not args.no_verify, overwrite=args.overwrite,
+                                with_tracker=args.with_tracker)
         report = export_checkpoint(args.checkpoint, args.out, options, args.tracker)
     except ExportError as err:
         raise CommandError(f"export check failed, nothing written: {err}") from err
@@ -56,11 +65,13 @@ def run(args: argparse.Namespace) -> int:
     if check is None:
         note = "not verified"
     elif check["ran"]:
-        note = f"verified: {check['detections']} detections, max |scripted - eager| = {check['max_abs_diff']:.2g}"
+        found = f"{check['tracked_objects']} tracked objects" if "tracked_objects" in check else f"{check['detections']} detections"
+        note = f"verified: {found}, max |scripted - eager| = {check['max_abs_diff']:.2g}"
     else:
         note = check["reason"]
     print(
-        f"wrote {report['path']} ({report['bytes'] / 1e6:.1f} MB): window {meta['window']} (keep {meta['keep']}), "
+        f"wrote {report['path']} ({report['bytes'] / 1e6:.1f} MB, {meta['contents']}): window {meta['window']} "
+        f"(keep {meta['keep']}), "
         f"input {size}, {meta['dtype']}; {note}",
         file=sys.stdout,
     )

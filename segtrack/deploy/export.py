@@ -6,10 +6,20 @@
 The file holds ``torch.jit.script(DeployedSegTrack(net))`` (see
 :mod:`segtrack.deploy.deployed_module` for the signature) and ``meta.json`` (see
 :mod:`segtrack.deploy.metadata`). It is written atomically: a failed export leaves nothing.
+With ``ExportOptions(with_tracker=True)`` (``segtrack export --with-tracker``) it holds instead
+``torch.jit.script(TrackedSegTrack(...))``: network, detection conversion and
+:class:`~segtrack.deploy.scripted_tracker.ScriptedTracker` built from the tracker config, fed
+source-resolution frames and returning tracks (:mod:`segtrack.deploy.tracked_module`).
 
 Before the file is written, the saved bytes are loaded back and one short window (seeded random
 frames at the export size) is run through both the loaded module and the eager network; a
-mismatch raises :class:`ExportError` (``ExportOptions(verify=False)`` skips this).
+mismatch raises :class:`ExportError` (``ExportOptions(verify=False)`` skips this). A tracked file
+is checked the same way over a short sequence: loaded file and eager module must give the same
+tracks (ids, classes, masks equal; boxes and scores within the tolerance).
+
+Both kinds record in ``meta.json`` under ``"torchscript"`` what ``torch.jit.script`` printed
+(on torch 2.14 a ``FutureWarning`` that TorchScript is deprecated) and what that means for how
+long the file loads.
 """
 
 from __future__ import annotations
@@ -18,6 +28,7 @@ import copy
 import io
 import math
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,7 +40,20 @@ from segtrack import __version__
 from segtrack.data.mots_objects import CLASS_NAMES
 from segtrack.deploy.deployed_module import DeployedSegTrack
 from segtrack.deploy.load import quiet_jit_deprecation
-from segtrack.deploy.metadata import FORMAT, FORMAT_VERSION, META_FILE, SIGNATURE, metadata_json
+from segtrack.deploy.metadata import (
+    FORMAT,
+    FORMAT_VERSION,
+    META_FILE,
+    NETWORK,
+    NETWORK_AND_TRACKER,
+    SIGNATURE,
+    TRACKED_FORMAT_VERSION,
+    TRACKED_OUTPUTS,
+    TRACKED_SIGNATURE,
+    metadata_json,
+)
+from segtrack.deploy.scripted_tracker import ScriptedTracker
+from segtrack.deploy.tracked_module import TrackedSegTrack
 from segtrack.models.checkpoint import load_network
 from segtrack.models.config import ModelConfig
 from segtrack.models.transform import IMAGENET_MEAN, IMAGENET_STD
@@ -40,6 +64,7 @@ from segtrack.utils.atomic import atomic_write_bytes
 VERIFY_FRAMES = 2
 VERIFY_SIZE = (96, 320)  # used (through the config's resize rule) when the export fixes no size
 VERIFY_TOLERANCE = {"float32": 1e-3, "float16": 5e-2}
+VERIFY_SEQUENCE = 5  # frames of the tracked file's check: two windows of 4 with keep 2 and the last one
 
 
 class ExportError(RuntimeError):
@@ -56,7 +81,7 @@ class ExportOptions:
     and loads). ``device``: where the network is scripted and verified (``cpu`` or ``cuda[:i]``;
     the file loads anywhere with ``map_location``). ``verify``: run the check described in the
     module docstring. ``overwrite``: replace an existing file (refused otherwise:
-    ``FileExistsError``).
+    ``FileExistsError``). ``with_tracker``: network + tracker in one file (module docstring).
     """
 
     window: int = DEFAULT_WINDOW
@@ -66,6 +91,7 @@ class ExportOptions:
     device: str = "cpu"
     verify: bool = True
     overwrite: bool = False
+    with_tracker: bool = False
 
 
 def export_checkpoint(
@@ -141,16 +167,24 @@ def export_network(
     if half:
         net = net.half()
     wrapper = DeployedSegTrack(net, window, height or 0, width or 0)
-    with quiet_jit_deprecation():
-        scripted = torch.jit.script(wrapper)
+    module: torch.nn.Module = wrapper
+    if options.with_tracker:
+        module = TrackedSegTrack(
+            wrapper, ScriptedTracker(tracker), window=window, keep=keep, offset=offset,
+            min_size=int(cfg.min_size or 0), max_size=int(cfg.max_size or 0), height=height or 0, width=width or 0,
+            mask_threshold=0.5, embedding_dim=int(cfg.embedding_dim),
+        ).to(device)
+    scripted, printed = script_recording_warnings(module)
     dtype = "float16" if half else "float32"
     meta: dict[str, Any] = {
         "format": FORMAT,
-        "format_version": FORMAT_VERSION,
+        "format_version": TRACKED_FORMAT_VERSION if options.with_tracker else FORMAT_VERSION,
+        "contents": NETWORK_AND_TRACKER if options.with_tracker else NETWORK,
         "segtrack_version": __version__,
         "torch_version": torch.__version__,
         "torchvision_version": torchvision.__version__,
-        "signature": SIGNATURE,
+        "torchscript": torchscript_note(printed),
+        "signature": TRACKED_SIGNATURE if options.with_tracker else SIGNATURE,
         "class_names": [CLASS_NAMES.get(i, "background" if i == 0 else f"class{i}") for i in range(cfg.num_classes)],
         "input": {
             "layout": "TCHW",
@@ -179,6 +213,13 @@ def export_network(
         "model_config": cfg.to_dict(),
         "training": training or {"checkpoint": None},
     }
+    if options.with_tracker:
+        meta["outputs"] = TRACKED_OUTPUTS
+        meta["input"]["resize"] = (
+            "inside the file: frames at the source resolution are resized to input_size (or by model_config "
+            "min_size/max_size) with an area average in float64 (bilinear when an axis grows); bitwise equal to "
+            "segtrack track (cv2.INTER_AREA) when no resize happens, else within one grey level"
+        )
     buffer = io.BytesIO()
     with quiet_jit_deprecation():
         torch.jit.save(scripted, buffer, _extra_files={META_FILE: metadata_json(meta)})
@@ -190,10 +231,39 @@ def export_network(
         if half and not str(device).startswith("cuda"):
             # torchvision's CPU nms/roi_align have no float16 kernels: the file loads, it cannot run here.
             report = {"ran": False, "reason": "float16 export verified by loading only (it runs on CUDA)"}
+        elif options.with_tracker:
+            report = _verify_tracked(module, loaded, net, cfg, height, width)
         else:
             report = _verify(net, loaded, cfg, height, width, window, dtype, device)
     atomic_write_bytes(out_path, data)
     return {"path": str(out_path), "bytes": len(data), "metadata": meta, "verify": report}
+
+
+def script_recording_warnings(module: torch.nn.Module) -> tuple[torch.jit.ScriptModule, list[str]]:
+    """``torch.jit.script(module)`` and the warning lines it printed (``"Category: message"``),
+    recorded instead of shown: they go into ``meta.json``."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        scripted = torch.jit.script(module)
+    printed = sorted({f"{w.category.__name__}: {w.message}" for w in caught})
+    return scripted, printed
+
+
+def torchscript_note(printed: list[str]) -> dict[str, Any]:
+    """``meta.json["torchscript"]``: what scripting printed and how long the file is expected to load."""
+    deprecated = any("deprecated" in line for line in printed)
+    return {
+        "torch_version": torch.__version__,
+        "script_warnings": printed,
+        "deprecated_upstream": deprecated,
+        "expected_to_load": (
+            f"with torch / libtorch {torch.__version__.split('+')[0]} (the version that wrote it) and later releases "
+            "that still ship torch.jit.load. "
+            + ("TorchScript is deprecated upstream (torch.jit.script warns as recorded here) and gets no new features; "
+               "no removal release is announced. " if deprecated else "")
+            + "Keep the checkpoint and re-export after a torch upgrade, or pin this torch version with the file."
+        ),
+    }
 
 
 def minimum_input_side(net: torch.nn.Module) -> int:
@@ -272,3 +342,57 @@ def _verify(
     if worst > tolerance:
         raise ExportError(f"the exported module differs from the eager network by {worst:.3g} (> {tolerance})")
     return {"ran": True, "frames": frames, "size": list(size), "detections": count, "max_abs_diff": worst, "tolerance": tolerance}
+
+
+def _verify_tracked(
+    eager: torch.nn.Module,
+    loaded: torch.jit.ScriptModule,
+    net: torch.nn.Module,
+    cfg: ModelConfig,
+    height: int | None,
+    width: int | None,
+) -> dict[str, Any]:
+    """Loaded tracked file == the eager tracked module over a short seeded sequence."""
+    size = (height, width) if height is not None else inference_size(cfg, *VERIFY_SIZE)
+    smallest = minimum_input_side(net)
+    if min(size) < smallest:
+        raise ExportError(
+            f"the network cannot detect at the {size[0]}x{size[1]} test size (needs {smallest}x{smallest}: "
+            f"{_minimum_reason(net)}); check model_config min_size/max_size"
+        )
+    generator = torch.Generator().manual_seed(0)
+    frames = torch.randint(0, 256, (VERIFY_SEQUENCE, 3, size[0], size[1]), dtype=torch.uint8, generator=generator)
+    device = eager.net.reference.device
+    frames = frames.to(device)
+    results = []
+    try:
+        with torch.inference_mode():
+            for module in (eager, loaded):
+                module.reset()
+                out = []
+                for i in range(frames.shape[0]):
+                    out.extend(module(frames[i : i + 1]))
+                out.extend(module.finish())
+                module.reset()
+                results.append(out)
+    except RuntimeError as err:
+        raise ExportError(f"the exported tracked module failed on a {VERIFY_SEQUENCE}-frame test sequence: {err}") from err
+    expected, got = results
+    if [int(r["position"]) for r in got] != list(range(VERIFY_SEQUENCE)) or len(expected) != len(got):
+        raise ExportError(f"the exported tracked module emitted frames {[int(r['position']) for r in got]}, "
+                          f"expected 0..{VERIFY_SEQUENCE - 1} once each")
+    worst = 0.0
+    tracks = 0
+    for i, (a, b) in enumerate(zip(expected, got)):
+        for key in ("track_ids", "classes", "masks"):
+            if not torch.equal(a[key], b[key]):
+                raise ExportError(f"frame {i} of the test sequence: the exported file's {key} differ from the eager module's")
+        tracks += int(a["track_ids"].numel())
+        for key in ("boxes", "scores"):
+            if a[key].numel():
+                worst = max(worst, float((a[key].double() - b[key].double()).abs().max()))
+    tolerance = VERIFY_TOLERANCE["float32"]
+    if worst > tolerance:
+        raise ExportError(f"the exported tracked module differs from the eager one by {worst:.3g} (> {tolerance})")
+    return {"ran": True, "frames": VERIFY_SEQUENCE, "size": list(size), "detections": tracks, "tracked_objects": tracks,
+            "max_abs_diff": worst, "tolerance": tolerance}

@@ -213,7 +213,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (RunError, OSError) as err:
         print(f"run_tracked: error: {err}", file=sys.stderr)
         return 2
-    except RuntimeError as err:  # the module refused its input (frame sizes, device)
+    except (RuntimeError, torch.jit.Error) as err:  # the module refused its input (frame sizes, device)
         print(f"run_tracked: error: {str(err).strip().splitlines()[-1]}", file=sys.stderr)
         return 2
     print(f"wrote {args.out}: {report['frames']} frames, {report['objects']} objects, "
