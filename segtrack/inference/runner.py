@@ -89,6 +89,7 @@ from segtrack.pipeline import (
     StreamSettings,
     TrackerConfigLike,
     resolve_tracker_config,
+    score_floor,
     stream_detections,
 )
 from segtrack.tracking import TrackedObject, Tracker, TrackerConfig
@@ -391,9 +392,10 @@ def _run_sequence(
         png = PngInstanceWriter(out / files["png"]) if outputs.png else None
         video: OverlayVideoWriter | None = None
         objects_written = 0
+        # the tracker never uses a detection below its floor: the network skips their masks
         for frame, dets in stream_detections(
             network.module, network.config, src, settings.window, settings.keep, settings.offset, stream.device,
-            stream.half, stream.input_size, settings.mask_threshold, info,
+            stream.half, stream.input_size, settings.mask_threshold, info, min_score=score_floor(tracker_cfg),
         ):
             h, w = frame.size
             if stage is not None and (w, h) != (stage.camera.width, stage.camera.height):

@@ -97,12 +97,13 @@ def collect_sequence(
     """Stream ``sequence`` through ``net`` and add every frame's detections to ``collector``.
 
     Detections below :func:`segtrack.pipeline.score_floor` of ``tracker_config`` (each class's
-    lowest of ``score_threshold`` and ``low_score_threshold``) are dropped: the tracker never
-    uses them. The first frames' images are kept for the TensorBoard panels.
+    lowest of ``score_threshold`` and ``low_score_threshold``) are dropped, in the network
+    already (no mask is pasted or resized for them): the tracker never uses them. The first
+    frames' images are kept for the TensorBoard panels.
     """
     floor = score_floor(tracker_config)
     for frame, dets in stream_detections(net, model_config, sequence, settings.window, settings.keep, settings.offset,
-                                         device, False, None, settings.mask_threshold):
+                                         device, False, None, settings.mask_threshold, min_score=floor):
         image = frame.image if collector.wants_image() else None
         collector.add(sequence.name, frame.index, CompactDetections.from_frame(dets, floor), image)
 
