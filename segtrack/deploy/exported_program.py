@@ -33,7 +33,9 @@ So the file holds two parts that run one after the other:
 
 :class:`ExportedSegTrack` joins them behind ``stream(frames, state, keep)``, the signature of
 the TorchScript export (:mod:`segtrack.deploy.deployed_module`); ``meta.json`` (extra file)
-describes the file. Loading needs torch and torchvision only (no segtrack model code).
+describes the file. The file runs with torch and torchvision alone (the recipe is in
+docs/deploy.md); :func:`load_exported_program` adds the archive checks and imports no segtrack
+model code.
 
 Fixed at export: the window length ``T`` (the Bi-ConvLSTM's loop over frames is unrolled), the
 frame size ``H x W``, ``keep`` (the frame after which the returned state is taken) and float32.
@@ -47,6 +49,7 @@ import copy
 import io
 import json
 import os
+import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -58,7 +61,10 @@ from torch import Tensor, nn
 from torchvision.models.detection.image_list import ImageList
 from torchvision.models.detection.rpn import concat_box_prediction_layers
 
+from segtrack import __version__
 from segtrack.deploy.load import quiet_jit_deprecation
+from segtrack.pipeline import default_keep, resolve_tracker_config
+from segtrack.utils.atomic import atomic_write_bytes
 
 #: Extra files inside the ``.pt2`` archive (``<archive>/extra/<name>``).
 META_FILE = "meta.json"
@@ -254,7 +260,8 @@ def export_exported_program(
     ``tracker_config``: as :func:`segtrack.deploy.export.export_checkpoint` (``None``: the
     checkpoint's, else the defaults). Returns the report of :func:`export_network_program`.
     """
-    from segtrack.models.checkpoint import load_network  # the network code, for export only
+    # Lazy, as in export_network_program: loading a .pt2 must not import the network code.
+    from segtrack.models.checkpoint import load_network
 
     net, cfg, ckpt_meta = load_network(checkpoint, map_location="cpu")
     training = {
@@ -283,10 +290,8 @@ def export_network_program(
     "tolerance"}``. Raises ``ValueError`` (bad options), ``FileExistsError``,
     :class:`ExportedProgramError` (``torch.export`` failed, or the loaded file differs from eager).
     """
-    from segtrack import __version__
+    # Lazy: segtrack.deploy.export imports the network code, which loading a .pt2 must not need.
     from segtrack.deploy.export import minimum_input_side
-    from segtrack.pipeline import default_keep, resolve_tracker_config
-    from segtrack.utils.atomic import atomic_write_bytes
 
     out = Path(out_path)
     if out.exists() and not options.overwrite:
@@ -433,8 +438,6 @@ def _initial_state(net: nn.Module, dense: DenseStage, window: int, height: int, 
 
 def _verify(net: nn.Module, data: bytes, frames: Tensor, keep: int) -> Dict[str, Any]:
     """Load ``data`` back and compare with ``net.stream`` on one window (uint8 frames, zero state)."""
-    import tempfile
-
     uint8 = (frames * 255).round().to(torch.uint8)
     with tempfile.TemporaryDirectory(prefix="segtrack-pt2-") as tmp:
         file = Path(tmp) / "check.pt2"
