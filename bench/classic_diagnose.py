@@ -129,6 +129,7 @@ def diagnose_sequence(root: Path, name: str, last: int, cfg: ClassicConfig, shee
         raw = background.apply(image)
         blobs = extract_blobs(raw, (h, w), cfg.blobs)
         if cfg.split.enabled:
+            classify_blobs(blobs, (h, w), cfg.classify)  # the split leaves pedestrians whole
             grey = cv2.cvtColor(background.resize(image), cv2.COLOR_RGB2GRAY)
             blobs = split_by_motion(blobs, motion.next(grey, flow_window(blobs, cfg.split, background.scale)), cfg.split, background.scale)
         classify_blobs(blobs, (h, w), cfg.classify)

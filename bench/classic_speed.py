@@ -48,6 +48,7 @@ def track_frames(frames: list[np.ndarray], cfg: ClassicConfig) -> dict:
         blobs = extract_blobs(fg, (h, w), cfg.blobs)
         c = time.perf_counter()
         if cfg.split.enabled:
+            classify_blobs(blobs, (h, w), cfg.classify)  # the split leaves pedestrians whole
             grey = cv2.cvtColor(background.resize(image), cv2.COLOR_RGB2GRAY)
             blobs = split_by_motion(blobs, motion.next(grey, flow_window(blobs, cfg.split, background.scale)), cfg.split, background.scale)
         d = time.perf_counter()

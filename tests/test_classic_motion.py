@@ -12,6 +12,7 @@ from segtrack.classic import ClassicConfig, track_classic_source
 from segtrack.classic.blobs import blob_from_mask, extract_blobs
 from segtrack.classic.config import BlobConfig, ClassicConfigError, SplitConfig
 from segtrack.classic.motion import MotionField, needs_flow, split_by_motion, split_mask, two_means
+from segtrack.data import PEDESTRIAN
 from segtrack.data.mots_txt import read_mots_txt
 from pycocotools import mask as mask_utils
 
@@ -100,6 +101,10 @@ def test_split_by_motion_keeps_small_regions_and_gives_blobs_of_the_parts():
     assert out[0] is small and len(out) == 3
     for part in out[1:]:
         assert part.area == int(part.mask.sum()) and part.box[2] > part.box[0]
+    # keep_pedestrians: a region already classified a pedestrian is left whole.
+    union.class_id = PEDESTRIAN
+    assert len(split_by_motion([union], flow, cfg, 1.0)) == 2
+    assert split_by_motion([union], flow, SplitConfig(min_region_area=union.area, keep_pedestrians=True), 1.0) == [union]
     assert split_by_motion([union], None, cfg, 1.0) == [union]
     assert split_by_motion([union], flow, SplitConfig(enabled=False), 1.0) == [union]
 

@@ -25,6 +25,7 @@ split:                      # a region whose pixels move two ways is cut in two 
   min_share: 0.2            # each group holds at least this share of the region
   min_area: 40              # a group's largest piece must have this many source pixels to be a part
   max_parts: 3              # at most this many parts per region
+  keep_pedestrians: false   # true: a region classified a pedestrian is not tried (val: car 28.03 -> 25.31, ped 38.39 -> 39.21)
   flow_scale: 1             # finest pyramid level of the flow: 0 full size (slow), 1 half, 2 quarter
 classify:                   # pedestrian = small + elongated + upright; everything else is a car
   pedestrian_max_area: 0.03       # share of the frame

@@ -64,6 +64,7 @@ class SplitConfig:
     min_separation: float = 4.5  # distance of the two groups' mean motions over their pooled std
     min_area: int = 40  # a part's connected piece smaller than this joins the nearest part (source pixels)
     max_parts: int = 3  # at most this many parts per region
+    keep_pedestrians: bool = False  # true: a region classified a pedestrian is not tried (legs and body move two ways)
     flow_scale: int = 1  # finest pyramid level of the optical flow: 0 full size (slow), 1 half, 2 quarter
 
 

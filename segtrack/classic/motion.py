@@ -31,6 +31,7 @@ import numpy as np
 
 from segtrack.classic.blobs import Blob, blob_from_mask
 from segtrack.classic.config import SplitConfig
+from segtrack.data import PEDESTRIAN
 
 
 #: A window that holds any frame.
@@ -197,15 +198,21 @@ def split_by_motion(blobs: list[Blob], flow: np.ndarray | None, cfg: SplitConfig
     return split_regions(blobs, flow, cfg, scale)
 
 
+def tried(blob: Blob, cfg: SplitConfig) -> bool:
+    """Whether the split looks at ``blob``: large enough, and (with ``keep_pedestrians``) not already
+    classified a pedestrian (one walking person's legs and body move two ways)."""
+    return blob.area >= cfg.min_region_area and not (cfg.keep_pedestrians and blob.class_id == PEDESTRIAN)
+
+
 def needs_flow(blobs: list[Blob], cfg: SplitConfig) -> bool:
     """Whether any region is large enough to be tried (the flow is computed only then)."""
-    return cfg.enabled and any(b.area >= cfg.min_region_area for b in blobs)
+    return cfg.enabled and any(tried(b, cfg) for b in blobs)
 
 
 def flow_window(blobs: list[Blob], cfg: SplitConfig, scale: float) -> tuple[int, int, int, int] | None:
     """``(y0, y1, x0, x1)`` at the model size around every region large enough to be tried (plus
     :data:`FLOW_MARGIN`), or ``None`` when there is none: the flow is computed there only."""
-    boxes = [b.box for b in blobs if b.area >= cfg.min_region_area] if cfg.enabled else []
+    boxes = [b.box for b in blobs if tried(b, cfg)] if cfg.enabled else []
     if not boxes:
         return None
     union = np.stack(boxes)
@@ -218,7 +225,7 @@ def split_regions(blobs: list[Blob], flow: np.ndarray, cfg: SplitConfig, scale: 
     """:func:`split_by_motion` with a flow at hand."""
     out: list[Blob] = []
     for blob in blobs:
-        if blob.area < cfg.min_region_area:
+        if not tried(blob, cfg):
             out.append(blob)
             continue
         pieces = split_mask(blob.mask, flow, cfg, scale)

@@ -145,6 +145,7 @@ def _run_sequence(
             t1 = time.perf_counter()
             blobs = extract_blobs(fg, (h, w), cfg.blobs)
             if cfg.split.enabled:
+                classify_blobs(blobs, (h, w), cfg.classify)  # the split leaves pedestrians whole
                 grey = cv2.cvtColor(background.resize(frame.image), cv2.COLOR_RGB2GRAY)
                 flow = motion.next(grey, flow_window(blobs, cfg.split, background.scale))
                 blobs = split_by_motion(blobs, flow, cfg.split, background.scale)
