@@ -118,6 +118,45 @@ def _solve_wide(cost: List[float], n_rows: int, n_cols: int) -> List[int]:
     return col4row
 
 
+def _check_cost(cost: Tensor, name: str) -> None:
+    if cost.dim() != 2:
+        raise ValueError("{}: cost must be a [rows, cols] matrix, got {} dimensions".format(name, cost.dim()))
+
+
+def _as_list(cost: Tensor) -> List[float]:
+    """Row-major float64 entries of a ``[R, C]`` matrix as Python floats."""
+    return cost.to(device=torch.device("cpu"), dtype=torch.float64).contiguous().reshape(-1).tolist()
+
+
+def assignment_lists(flat: List[float], n_rows: int, n_cols: int) -> Tuple[List[int], List[int]]:
+    """:func:`solve_assignment` on a row-major ``n_rows x n_cols`` matrix given as a list of
+    floats; returns the rows (ascending) and columns as lists. The tracker calls this form: a
+    handful of list operations instead of a dozen tensor operations per matrix."""
+    if n_rows == 0 or n_cols == 0:
+        return [], []
+    for x in flat:
+        if math.isnan(x) or x == -math.inf:
+            raise ValueError("solve_assignment: cost matrix contains NaN or -inf entries")
+    if n_cols >= n_rows:
+        return [r for r in range(n_rows)], _solve_wide(flat, n_rows, n_cols)
+    # A tall matrix is solved transposed ([C, R]): row i there is column i of the caller's.
+    transposed: List[float] = []
+    for c in range(n_cols):
+        for r in range(n_rows):
+            transposed.append(flat[r * n_cols + c])
+    row_of_col = _solve_wide(transposed, n_cols, n_rows)
+    col_of_row: List[int] = [-1] * n_rows
+    for c in range(n_cols):
+        col_of_row[row_of_col[c]] = c
+    rows: List[int] = []
+    cols: List[int] = []
+    for r in range(n_rows):
+        if col_of_row[r] >= 0:
+            rows.append(r)
+            cols.append(col_of_row[r])
+    return rows, cols
+
+
 def solve_assignment(cost: Tensor) -> Tuple[Tensor, Tensor]:
     """Minimum-cost matching of a ``[R, C]`` cost matrix (any real dtype, solved in float64).
 
@@ -127,31 +166,11 @@ def solve_assignment(cost: Tensor) -> Tuple[Tensor, Tensor]:
     some row cannot be matched to a finite entry, raises ``ValueError``. Ties are broken
     exactly as SciPy breaks them (see the module docstring).
     """
-    if cost.dim() != 2:
-        raise ValueError("solve_assignment: cost must be a [rows, cols] matrix, got {} dimensions".format(cost.dim()))
-    n_rows = cost.shape[0]
-    n_cols = cost.shape[1]
-    empty = torch.zeros(0, dtype=torch.int64)
-    if n_rows == 0 or n_cols == 0:
-        return empty, empty.clone()
-    c = cost.to(device=torch.device("cpu"), dtype=torch.float64)
-    transposed = n_cols < n_rows
-    if transposed:
-        c = c.t()
-        n_rows, n_cols = n_cols, n_rows
-    if bool(torch.isnan(c).any()) or bool((c == -math.inf).any()):
-        raise ValueError("solve_assignment: cost matrix contains NaN or -inf entries")
+    _check_cost(cost, "solve_assignment")
     # Entries are used as given (no shift to a non-negative matrix): SciPy 1.17 does not shift
     # either, and a shift would round the costs differently and so break ties differently.
-    flat: List[float] = c.contiguous().reshape(-1).tolist()
-    col4row = _solve_wide(flat, n_rows, n_cols)
-    first = torch.arange(n_rows, dtype=torch.int64)
-    second = torch.tensor(col4row, dtype=torch.int64)
-    if not transposed:
-        return first, second
-    # Solved as [C, R]: row i of the transposed problem is column i of the caller's.
-    order = torch.argsort(second)
-    return second[order], first[order]
+    rows, cols = assignment_lists(_as_list(cost), int(cost.shape[0]), int(cost.shape[1]))
+    return torch.tensor(rows, dtype=torch.int64), torch.tensor(cols, dtype=torch.int64)
 
 
 def _block_sum(x: List[float], start: int, n: int) -> float:
@@ -202,21 +221,34 @@ def pairwise_sum(x: List[float]) -> float:
     return 0.0 + values[0]
 
 
+def gated_assignment_lists(flat: List[float], n_rows: int, n_cols: int, max_cost: float) -> Tuple[List[int], List[int]]:
+    """:func:`gated_assignment` on a row-major matrix given as a list of floats; returns the
+    admissible pairs' rows (ascending) and columns as lists."""
+    if n_rows == 0 or n_cols == 0:
+        return [], []
+    admissible: List[bool] = [not math.isnan(x) and not math.isinf(x) and x <= max_cost for x in flat]
+    finite: List[float] = []
+    for k in range(len(flat)):
+        if admissible[k]:
+            finite.append(abs(flat[k]))
+    if len(finite) == 0:
+        return [], []
+    big = (pairwise_sum(finite) + abs(max_cost) + 1.0) * 2.0
+    filled: List[float] = [flat[k] if admissible[k] else big for k in range(len(flat))]
+    rows, cols = assignment_lists(filled, n_rows, n_cols)
+    kept_rows: List[int] = []
+    kept_cols: List[int] = []
+    for r, c in zip(rows, cols):
+        if admissible[r * n_cols + c]:
+            kept_rows.append(r)
+            kept_cols.append(c)
+    return kept_rows, kept_cols
+
+
 def gated_assignment(cost: Tensor, max_cost: float) -> Tuple[Tensor, Tensor]:
     """Admissible pairs ``(rows, cols)`` (``int64 [K]``, rows ascending) of the matching the
     NumPy tracker's ``linear_assignment(cost, max_cost)`` makes: among matchings, the most
     admissible pairs (finite and ``<= max_cost``), then the lowest total cost."""
-    if cost.dim() != 2:
-        raise ValueError("gated_assignment: cost must be a [rows, cols] matrix, got {} dimensions".format(cost.dim()))
-    empty = torch.zeros(0, dtype=torch.int64)
-    if cost.shape[0] == 0 or cost.shape[1] == 0:
-        return empty, empty.clone()
-    c = cost.to(device=torch.device("cpu"), dtype=torch.float64)
-    admissible = torch.isfinite(c) & (c <= max_cost)
-    if not bool(admissible.any()):
-        return empty, empty.clone()
-    finite: List[float] = c[admissible].abs().tolist()
-    big = (pairwise_sum(finite) + abs(max_cost) + 1.0) * 2.0
-    rows, cols = solve_assignment(torch.where(admissible, c, torch.full_like(c, big)))
-    keep = admissible[rows, cols]
-    return rows[keep], cols[keep]
+    _check_cost(cost, "gated_assignment")
+    rows, cols = gated_assignment_lists(_as_list(cost), int(cost.shape[0]), int(cost.shape[1]), max_cost)
+    return torch.tensor(rows, dtype=torch.int64), torch.tensor(cols, dtype=torch.int64)

@@ -31,7 +31,7 @@ import torch
 from torch import Tensor, nn
 
 from segtrack.data.mots_objects import IGNORE_ID
-from segtrack.deploy.assignment import gated_assignment
+from segtrack.deploy.assignment import gated_assignment_lists
 from segtrack.tracking.config import TrackerConfig
 
 
@@ -43,23 +43,46 @@ def _xyxy_to_xyah(boxes: Tensor) -> Tensor:
     return torch.stack([b[:, 0] + 0.5 * w, b[:, 1] + 0.5 * h, w / h, h], dim=1)
 
 
+def _area(mask: Tensor) -> int:
+    """Set pixels of a bool tensor, summed in int32 (a bool ``sum`` without a dtype widens
+    every element to int64 and is ten times slower)."""
+    return int(mask.sum(dtype=torch.int32))
+
+
+def _first_last(flags: Tensor) -> Tuple[Tensor, Tensor]:
+    """First set index and one past the last, per row of ``uint8 [N, L]`` flags (0 and 0 for a
+    row without any)."""
+    length = int(flags.shape[1])
+    first = flags.argmax(1)
+    end = length - flags.flip([1]).argmax(1)
+    has = flags.amax(1) > 0
+    return torch.where(has, first, torch.zeros_like(first)), torch.where(has, end, torch.zeros_like(end))
+
+
 def _crop_masks(masks: Tensor) -> Tuple[List[Tensor], Tensor, Tensor]:
     """Tight crops (own copies) of ``bool [N, H, W]`` masks, their boxes ``int64 [N, 4]``
     (x1, y1, x2, y2, x2/y2 exclusive; ``(0, 0, 0, 0)`` and a ``[0, 0]`` crop for an empty mask, as
-    :class:`~segtrack.tracking.MaskCrop` has them) and their areas ``int64 [N]``."""
+    :class:`~segtrack.tracking.MaskCrop` has them) and their areas ``int64 [N]``.
+
+    The masks are read as bytes (one copy: TorchScript has no bool -> uint8 view) with a max
+    over each row (torch's ``any`` and ``amax`` on bool are several times slower); columns are
+    then scanned only in each mask's band of set rows."""
     n = int(masks.shape[0])
     if n == 0:
         return [], torch.zeros(0, 4, dtype=torch.int64), torch.zeros(0, dtype=torch.int64)
-    rows = masks.any(2)
-    cols = masks.any(1)
-    height, width = int(masks.shape[1]), int(masks.shape[2])
-    # First and last set row / column from argmax over the flags and over the flipped flags.
-    y1 = rows.to(torch.uint8).argmax(1)
-    y2 = height - rows.flip([1]).to(torch.uint8).argmax(1)
-    x1 = cols.to(torch.uint8).argmax(1)
-    x2 = width - cols.flip([1]).to(torch.uint8).argmax(1)
-    boxes = torch.stack([x1, y1, x2, y2], dim=1).to(torch.int64)
-    boxes = torch.where(rows.any(1).unsqueeze(1), boxes, torch.zeros_like(boxes))
+    data = masks.to(torch.uint8)
+    y1, y2 = _first_last(data.amax(2))
+    bands: List[List[int]] = torch.stack([y1, y2], dim=1).tolist()
+    width = int(masks.shape[2])
+    cols: List[Tensor] = []
+    for i in range(n):
+        top, bottom = bands[i][0], bands[i][1]
+        if bottom > top:
+            cols.append(data[i, top:bottom].amax(0))
+        else:
+            cols.append(torch.zeros(width, dtype=torch.uint8))
+    x1, x2 = _first_last(torch.stack(cols))
+    boxes = torch.stack([x1, y1, x2, y2], dim=1)
     crops: List[Tensor] = []
     areas: List[int] = []
     box_rows: List[List[int]] = boxes.tolist()
@@ -67,8 +90,42 @@ def _crop_masks(masks: Tensor) -> Tuple[List[Tensor], Tensor, Tensor]:
         bx1, by1, bx2, by2 = box_rows[i][0], box_rows[i][1], box_rows[i][2], box_rows[i][3]
         crop = masks[i, by1:by2, bx1:bx2].clone()
         crops.append(crop)
-        areas.append(int(crop.sum()))
+        areas.append(_area(crop))
     return crops, boxes, torch.tensor(areas, dtype=torch.int64)
+
+
+def _tighten_crops(crops: List[Tensor], offsets: Tensor) -> Tuple[List[Tensor], Tensor, Tensor]:
+    """:func:`_crop_masks` for masks given as ``bool [h, w]`` crops at frame offsets ``int64
+    [N, 2]`` (x, y): tight crops (own copies), their frame boxes and areas, scanning only the
+    crops."""
+    n = len(crops)
+    if n == 0:
+        return [], torch.zeros(0, 4, dtype=torch.int64), torch.zeros(0, dtype=torch.int64)
+    tight: List[Tensor] = []
+    boxes: List[Tensor] = []
+    empty = torch.zeros(4, dtype=torch.int64)
+    for i in range(n):
+        crop = crops[i]
+        if crop.numel() == 0:
+            tight.append(crop[:0, :0].clone())
+            boxes.append(empty)
+            continue
+        data = crop.to(torch.uint8)
+        rows = torch.nonzero(data.amax(1)).reshape(-1)
+        if rows.numel() == 0:
+            tight.append(crop[:0, :0].clone())
+            boxes.append(empty)
+            continue
+        cols = torch.nonzero(data.amax(0)).reshape(-1)
+        box = torch.stack([cols[0], rows[0], cols[-1] + 1, rows[-1] + 1])
+        boxes.append(box)
+        local: List[int] = box.tolist()
+        tight.append(crop[local[1] : local[3], local[0] : local[2]].clone())
+    offset4 = offsets.repeat(1, 2)
+    stacked = torch.stack(boxes)
+    frame_boxes = torch.where(stacked[:, 2:3] > stacked[:, 0:1], stacked + offset4, stacked)
+    areas = torch.tensor([_area(c) for c in tight], dtype=torch.int64)
+    return tight, frame_boxes, areas
 
 
 def _intersections(crops_a: List[Tensor], boxes_a: Tensor, crops_b: List[Tensor], boxes_b: Tensor) -> Tensor:
@@ -90,8 +147,20 @@ def _intersections(crops_a: List[Tensor], boxes_a: Tensor, crops_b: List[Tensor]
     for r in rects:
         a = crops_a[r[0]][r[3] - r[7] : r[5] - r[7], r[2] - r[6] : r[4] - r[6]]
         b = crops_b[r[1]][r[3] - r[9] : r[5] - r[9], r[2] - r[8] : r[4] - r[8]]
-        counts.append(int((a & b).sum()))
+        counts.append(_area(a & b))
     out[i, j] = torch.tensor(counts, dtype=torch.int64)
+    return out
+
+
+def _unused(values: List[int], used: List[int]) -> List[int]:
+    """``values`` without the positions in ``used``, in order."""
+    free = [True] * len(values)
+    for position in used:
+        free[position] = False
+    out: List[int] = []
+    for position in range(len(values)):
+        if free[position]:
+            out.append(values[position])
     return out
 
 
@@ -216,10 +285,76 @@ class ScriptedTracker(nn.Module):
         float32 [M]``, ``boxes float32 [M, 4]``, ``masks bool [M, H, W]`` (disjoint) of the
         confirmed tracks matched in this frame, in track creation order.
         """
-        boxes, labels, scores, masks, embeddings = self._check_frame(boxes, labels, scores, masks, embeddings)
+        if masks.dim() != 3:
+            raise ValueError("ScriptedTracker: masks must be [N, H, W], got {} dimensions".format(masks.dim()))
+        boxes, labels, scores, embeddings = self._check_detections(int(masks.shape[0]), boxes, labels, scores, embeddings)
+        self._check_size(int(masks.shape[1]), int(masks.shape[2]))
+        crops, mask_boxes, areas = _crop_masks(masks.to(device=torch.device("cpu"), dtype=torch.bool))
+        out, out_crops = self._step(boxes, labels, scores, crops, mask_boxes, areas, embeddings)
+        out_boxes: List[List[int]] = out["mask_boxes"].tolist()
+        out_masks = torch.zeros(len(out_crops), self.height, self.width, dtype=torch.bool)
+        for i in range(len(out_crops)):
+            x1, y1, x2, y2 = out_boxes[i][0], out_boxes[i][1], out_boxes[i][2], out_boxes[i][3]
+            out_masks[i, y1:y2, x1:x2] = out_crops[i]
+        return {
+            "track_ids": out["track_ids"],
+            "classes": out["classes"],
+            "scores": out["scores"],
+            "boxes": out["boxes"],
+            "masks": out_masks,
+        }
+
+    @torch.jit.export
+    def forward_crops(
+        self,
+        boxes: Tensor,
+        labels: Tensor,
+        scores: Tensor,
+        crops: List[Tensor],
+        offsets: Tensor,
+        height: int,
+        width: int,
+        embeddings: Tensor,
+    ) -> Tuple[Dict[str, Tensor], List[Tensor]]:
+        """Track one frame whose masks come as crops: the decisions of :meth:`forward`, without
+        a full-frame pass in or out (a detector pasting masks into its boxes has them so).
+
+        Detection ``i``'s mask is ``crops[i]`` (``bool [h, w]``, need not be tight) with its pixel
+        ``[0, 0]`` at frame pixel ``(y, x) = (offsets[i, 1], offsets[i, 0])`` (``offsets int64
+        [N, 2]``); the frame is ``height x width``; the other inputs are :meth:`forward`'s.
+        Returns the dict of :meth:`forward` with ``mask_boxes int64 [M, 4]`` (x1, y1, x2, y2,
+        x2/y2 exclusive) in place of ``masks``, and the masks' tight crops (``bool [y2 - y1,
+        x2 - x1]``) in the same order.
+        """
+        n = len(crops)
+        boxes, labels, scores, embeddings = self._check_detections(n, boxes, labels, scores, embeddings)
+        self._check_size(height, width)
+        if offsets.dim() != 2 or int(offsets.shape[0]) != n or int(offsets.shape[1]) != 2 or offsets.is_floating_point():
+            raise ValueError("ScriptedTracker: offsets must be integer [N, 2] (x, y) with N = {} (crops), got {} {}".format(n, offsets.shape, offsets.dtype))
+        cpu = torch.device("cpu")
+        xy: List[List[int]] = offsets.to(device=cpu, dtype=torch.int64).tolist()
+        given: List[Tensor] = []
+        for i in range(n):
+            crop = crops[i]
+            if crop.dim() != 2:
+                raise ValueError("ScriptedTracker: crops[{}] must be [h, w], got {} dimensions".format(i, crop.dim()))
+            x, y = xy[i][0], xy[i][1]
+            if x < 0 or y < 0 or x + int(crop.shape[1]) > width or y + int(crop.shape[0]) > height:
+                raise ValueError(
+                    "ScriptedTracker: crops[{}] ({} x {} at x = {}, y = {}) does not fit the {} x {} frame".format(
+                        i, int(crop.shape[0]), int(crop.shape[1]), x, y, height, width
+                    )
+                )
+            given.append(crop.to(device=cpu, dtype=torch.bool))
+        tight, mask_boxes, areas = _tighten_crops(given, offsets.to(device=cpu, dtype=torch.int64).reshape(n, 2))
+        return self._step(boxes, labels, scores, tight, mask_boxes, areas, embeddings)
+
+    def _step(
+        self, boxes: Tensor, labels: Tensor, scores: Tensor, crops: List[Tensor], mask_boxes: Tensor, areas: Tensor, embeddings: Tensor
+    ) -> Tuple[Dict[str, Tensor], List[Tensor]]:
+        """One frame on checked inputs whose masks are tight crops: prediction, per-class
+        matching and track updates, then the output (see :meth:`_output`)."""
         self._predict()
-        n = int(labels.shape[0])
-        crops, mask_boxes, areas = _crop_masks(masks)
         deleted = torch.zeros(self.num_tracks(), dtype=torch.bool)
         for k in range(len(self.class_ids)):
             class_id = self.class_ids[k]
@@ -243,16 +378,13 @@ class ScriptedTracker(nn.Module):
         self.frame_count += 1
         return self._output()
 
-    def _check_frame(
-        self, boxes: Tensor, labels: Tensor, scores: Tensor, masks: Tensor, embeddings: Tensor
-    ) -> Tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
-        """Shapes and values as FrameDetections checks them; the frame size and the embedding
-        size must stay those of the sequence's first frame. Returns the inputs in the dtypes the
-        tracker computes with, on the CPU."""
+    def _check_detections(
+        self, n: int, boxes: Tensor, labels: Tensor, scores: Tensor, embeddings: Tensor
+    ) -> Tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Shapes and values as FrameDetections checks them for ``n`` detections; the embedding
+        size must stay that of the sequence's first frame with detections. Returns the inputs in
+        the dtypes the tracker computes with, on the CPU."""
         cpu = torch.device("cpu")
-        if masks.dim() != 3:
-            raise ValueError("ScriptedTracker: masks must be [N, H, W], got {} dimensions".format(masks.dim()))
-        n = int(masks.shape[0])
         if boxes.dim() != 2 or int(boxes.shape[0]) != n or int(boxes.shape[1]) != 4:
             raise ValueError("ScriptedTracker: boxes must be [N, 4] with N = {} (masks), got {}".format(n, boxes.shape))
         if labels.dim() != 1 or int(labels.shape[0]) != n:
@@ -266,7 +398,6 @@ class ScriptedTracker(nn.Module):
         boxes = boxes.to(device=cpu, dtype=torch.float32)
         labels = labels.to(device=cpu, dtype=torch.int64)
         scores = scores.to(device=cpu, dtype=torch.float32)
-        masks = masks.to(device=cpu, dtype=torch.bool)
         embeddings = embeddings.to(device=cpu, dtype=torch.float32)
         if n > 0:
             if not bool(torch.isfinite(scores).all()) or float(scores.min()) < 0.0 or float(scores.max()) > 1.0:
@@ -275,7 +406,18 @@ class ScriptedTracker(nn.Module):
                 raise ValueError("ScriptedTracker: boxes contain NaN or infinite values")
             if not bool(torch.isfinite(embeddings).all()):
                 raise ValueError("ScriptedTracker: embeddings contain NaN or infinite values")
-        height, width = int(masks.shape[1]), int(masks.shape[2])
+            dim = int(embeddings.shape[1])
+            if self.embedding_dim < 0:
+                self.embedding_dim = dim
+                self.embeddings = torch.zeros(0, dim, dtype=torch.float32)
+            elif dim != self.embedding_dim:
+                raise ValueError(
+                    "ScriptedTracker: frame {} has {}-d embeddings, earlier frames {}-d".format(self.frame_count, dim, self.embedding_dim)
+                )
+        return boxes, labels, scores, embeddings
+
+    def _check_size(self, height: int, width: int) -> None:
+        """The frame size: positive, and that of the sequence's first frame."""
         if self.height < 0:
             if height <= 0 or width <= 0:
                 raise ValueError("ScriptedTracker: masks must have a positive frame size, got {} x {}".format(height, width))
@@ -287,16 +429,6 @@ class ScriptedTracker(nn.Module):
                     self.frame_count, height, width, self.height, self.width
                 )
             )
-        if n > 0:
-            dim = int(embeddings.shape[1])
-            if self.embedding_dim < 0:
-                self.embedding_dim = dim
-                self.embeddings = torch.zeros(0, dim, dtype=torch.float32)
-            elif dim != self.embedding_dim:
-                raise ValueError(
-                    "ScriptedTracker: frame {} has {}-d embeddings, earlier frames {}-d".format(self.frame_count, dim, self.embedding_dim)
-                )
-        return boxes, labels, scores, masks, embeddings
 
     # -- Kalman filter (segtrack.tracking.kalman_filter, the same element-wise formulas) -----
 
@@ -396,12 +528,17 @@ class ScriptedTracker(nn.Module):
         unmatched detections), all as the caller's indices, matches by ascending track."""
         if tracks.numel() == 0 or dets.numel() == 0:
             return tracks[:0], dets[:0], tracks, dets
-        rows, cols = gated_assignment(self._cost(k, tracks, dets, boxes, crops, mask_boxes, areas, embeddings), 1.0)
-        free_rows = torch.ones(tracks.shape[0], dtype=torch.bool)
-        free_rows[rows] = False
-        free_cols = torch.ones(dets.shape[0], dtype=torch.bool)
-        free_cols[cols] = False
-        return tracks[rows], dets[cols], tracks[free_rows], dets[free_cols]
+        cost = self._cost(k, tracks, dets, boxes, crops, mask_boxes, areas, embeddings)
+        flat: List[float] = cost.to(torch.float64).reshape(-1).tolist()
+        rows, cols = gated_assignment_lists(flat, int(tracks.shape[0]), int(dets.shape[0]), 1.0)
+        track_list: List[int] = tracks.tolist()
+        det_list: List[int] = dets.tolist()
+        return (
+            torch.tensor([track_list[r] for r in rows], dtype=torch.int64),
+            torch.tensor([det_list[c] for c in cols], dtype=torch.int64),
+            torch.tensor(_unused(track_list, rows), dtype=torch.int64),
+            torch.tensor(_unused(det_list, cols), dtype=torch.int64),
+        )
 
     def _match(
         self, k: int, tracks: Tensor, dets: Tensor, boxes: Tensor, crops: List[Tensor], mask_boxes: Tensor, areas: Tensor, embeddings: Tensor
@@ -441,7 +578,10 @@ class ScriptedTracker(nn.Module):
         cost = self._cost(k, candidates, low, boxes, crops, mask_boxes, areas, embeddings)
         iou = self._mask_iou(candidates, low, crops, mask_boxes, areas)
         cost = torch.where(iou < self.low_score_min_iou, torch.full_like(cost, float("inf")), cost)
-        rows, cols = gated_assignment(cost, 1.0)
+        flat: List[float] = cost.to(torch.float64).reshape(-1).tolist()
+        rows_list, cols_list = gated_assignment_lists(flat, int(candidates.shape[0]), int(low.shape[0]), 1.0)
+        rows = torch.tensor(rows_list, dtype=torch.int64)
+        cols = torch.tensor(cols_list, dtype=torch.int64)
         self._update_tracks(candidates[rows], low[cols], boxes, scores, crops, mask_boxes, areas, embeddings)
         is_matched = torch.zeros(self.num_tracks(), dtype=torch.bool)
         is_matched[candidates[rows]] = True
@@ -531,10 +671,12 @@ class ScriptedTracker(nn.Module):
 
     # -- output ------------------------------------------------------------------------------
 
-    def _output(self) -> Dict[str, Tensor]:
+    def _output(self) -> Tuple[Dict[str, Tensor], List[Tensor]]:
         """Confirmed tracks matched this frame, masks made disjoint (a pixel goes to the first
         claimant in the stable order of decreasing score, or of decreasing box bottom with
-        ``overlap_priority: nearest``), then the per-class minimum area."""
+        ``overlap_priority: nearest``), then the per-class minimum area. Returns ``track_ids``,
+        ``classes``, ``scores``, ``boxes`` and ``mask_boxes`` (the tracks' tight mask boxes; a
+        crop that lost pixels keeps its box) and the masks' crops."""
         live = torch.nonzero(self.confirmed & (self.time_since_update == 0)).reshape(-1)
         if self.overlap_priority == "nearest":
             priority = self.boxes[live, 3].to(torch.float64)
@@ -545,23 +687,17 @@ class ScriptedTracker(nn.Module):
         ranked: List[int] = order.tolist()
         boxes = self.mask_boxes[live]
         disjoint = _disjoint_crops([self.crops[i] for i in live_list], boxes, ranked)
-        areas = torch.tensor([int(c.sum()) for c in disjoint], dtype=torch.int64)
-        count = len(live_list)
-        out_masks = torch.zeros(count, self.height, self.width, dtype=torch.bool)
-        box_rows: List[List[int]] = boxes.tolist()
-        for i in range(count):
-            x1, y1, x2, y2 = box_rows[i][0], box_rows[i][1], box_rows[i][2], box_rows[i][3]
-            if x2 > x1:
-                out_masks[i, y1:y2, x1:x2] = disjoint[i]
+        areas = torch.tensor([_area(c) for c in disjoint], dtype=torch.int64)
         classes = self.track_classes[live]
         min_area = torch.zeros_like(classes)
         for k in range(len(self.class_ids)):
             min_area = torch.where(classes == self.class_ids[k], torch.full_like(classes, self.min_mask_areas[k]), min_area)
         keep = (areas > 0) & (areas >= min_area)
+        kept: List[int] = torch.nonzero(keep).reshape(-1).tolist()
         return {
             "track_ids": self.track_ids[live][keep],
             "classes": classes[keep],
             "scores": self.scores[live][keep],
             "boxes": self.boxes[live][keep],
-            "masks": out_masks[keep],
-        }
+            "mask_boxes": boxes[keep],
+        }, [disjoint[i] for i in kept]
