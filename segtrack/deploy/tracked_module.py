@@ -179,7 +179,9 @@ class TrackedSegTrack(nn.Module):
         ih, iw = self.input_size[0], self.input_size[1]
         h, w = frames.shape[2], frames.shape[3]
         if ih == h and iw == w:
-            return hwc.contiguous()
+            # a copy, never a view: the frames stay buffered for later windows, and a caller may
+            # reuse its frame memory (libtorch's from_blob) once forward returns
+            return hwc.clone(memory_format=torch.contiguous_format)
         x = hwc.to(torch.float64)
         # OpenCV's INTER_AREA averages areas only when neither axis grows, else it is bilinear.
         linear = ih > h or iw > w

@@ -168,7 +168,8 @@ int run(const Options& o) {
       throw std::runtime_error(frame.path.string() + ": " + std::to_string(image.width) + "x" + std::to_string(image.height) +
                                " but the sequence's frames are " + std::to_string(width) + "x" + std::to_string(height));
     }
-    at::Tensor hwc = torch::from_blob(image.rgb.data(), {1, image.height, image.width, 3}, at::kByte);
+    // from_blob borrows image.rgb; the module copies what it keeps, clone() makes that explicit here too.
+    at::Tensor hwc = torch::from_blob(image.rgb.data(), {1, image.height, image.width, 3}, at::kByte).clone();
     at::Tensor chw = hwc.permute({0, 3, 1, 2}).to(device);
     write_all(module.forward({chw}));
   }
