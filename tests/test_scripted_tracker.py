@@ -63,9 +63,11 @@ MORE_OPTIONS = {
 }
 
 # Runs in the subprocess: torch only. Detections come as tight crops (full-frame masks of a whole
-# sequence would take gigabytes) and are pasted into frames here; output masks go back as crops.
+# sequence would take gigabytes); "forward" runs paste them into frames and send the output masks
+# back as crops, "forward_crops" runs hand the crops over as they are. Each model is loaded once
+# and reset between its runs.
 RUNNER = textwrap.dedent(
-    '''
+    """
     import json, sys
     import torch
 
@@ -86,23 +88,37 @@ RUNNER = textwrap.dedent(
         y1, y2, x1, x2 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
         return mask[y1:y2, x1:x2].clone(), x1, y1
 
-    for job in json.loads(open(sys.argv[1]).read()):
-        tracker = torch.jit.load(job["model"])
-        tracker.reset()
-        results = []
-        for frame in torch.load(job["detections"], weights_only=True):
+    def track(tracker, frame, entry):
+        if entry == "forward":
             out = tracker(frame["boxes"], frame["labels"], frame["scores"], paste(frame), frame["embeddings"])
             crops = [crop(m) for m in out["masks"]]
-            results.append({
-                "track_ids": out["track_ids"], "classes": out["classes"], "scores": out["scores"], "boxes": out["boxes"],
-                "crops": [c for c, _, _ in crops], "offsets": torch.tensor([[x, y] for _, x, y in crops], dtype=torch.int64),
-                "size": torch.tensor(list(out["masks"].shape[1:]), dtype=torch.int64),
-            })
-        torch.save(results, job["out"])
+            size = list(out["masks"].shape[1:])
+            return out, [c for c, _, _ in crops], [[x, y] for _, x, y in crops], size
+        height, width = frame["size"].tolist()
+        out, crops = tracker.forward_crops(frame["boxes"], frame["labels"], frame["scores"], frame["crops"],
+                                           frame["offsets"], height, width, frame["embeddings"])
+        return out, crops, [[b[0], b[1]] for b in out["mask_boxes"].tolist()], [height, width]
+
+    jobs = json.loads(open(sys.argv[1]).read())
+    runs = 0
+    for job in jobs:
+        tracker = torch.jit.load(job["model"])
+        for run in job["runs"]:
+            tracker.reset()
+            results = []
+            for frame in torch.load(run["detections"], weights_only=True):
+                out, crops, offsets, size = track(tracker, frame, run["entry"])
+                results.append({
+                    "track_ids": out["track_ids"], "classes": out["classes"], "scores": out["scores"], "boxes": out["boxes"],
+                    "crops": crops, "offsets": torch.tensor(offsets, dtype=torch.int64).reshape(-1, 2),
+                    "size": torch.tensor(size, dtype=torch.int64),
+                })
+            torch.save(results, run["out"])
+            runs += 1
     leaked = sorted(m for m in sys.modules if m == "segtrack" or m.startswith("segtrack."))
     assert not leaked, leaked
-    print("jobs", len(json.loads(open(sys.argv[1]).read())))
-    '''
+    print("runs", runs)
+    """
 )
 
 
@@ -142,32 +158,53 @@ def _scripted_txt(name: str, results: list[dict], path: Path) -> None:
     write_mots_txt(path, MotsSequence.from_objects(name, objects))
 
 
-def _run_parity(tmp_path: Path, kitti_mots_dir: Path, options: dict, sequences: dict[str, int], levels: tuple[float, ...]) -> list[str]:
-    """Both trackers on the oracle detections; returns the compared txt files' names (asserts
-    equality byte for byte and that each file holds tracks)."""
+# What the parity fixture runs: (option table, sequences -> frames, noise levels, entries).
+PARITY_PLAN = (
+    (PARITY_OPTIONS, PARITY_SEQUENCES, PARITY_LEVELS, ("forward", "forward_crops")),
+    (MORE_OPTIONS, {"0014": 30}, (0.5,), ("forward",)),
+)
+
+
+@pytest.fixture(scope="module")
+def parity(tmp_path_factory: pytest.TempPathFactory, kitti_mots_dir: Path) -> dict[str, tuple[bytes, bytes, int]]:
+    """Both trackers on the oracle detections of :data:`PARITY_PLAN`, the scripted ones in one
+    torch-only subprocess; maps ``<entry>_<option>_<sequence>_<noise>`` to (Python txt bytes,
+    scripted txt bytes, number of tracked objects)."""
+    tmp_path = tmp_path_factory.mktemp("parity")
     bench = _bench()
     base = bench.Noise(drop=0.1, morph=0.5, embedding=0.7, fp=1.0)
-    jobs, expected = [], []
-    detections = {}
-    for i, (name, num_frames) in enumerate(sequences.items()):
-        gt = read_mots_txt(kitti_mots_dir / "instances_txt" / f"{name}.txt", name=name)
-        height, width = gt.image_size
-        for level in levels:
-            oracle = bench.make_oracle_detections(gt, num_frames, base.scaled(level), seed=i * 1009 + int(level * 1000))
-            frames = [f.decode(height, width) for f in oracle]
-            det_path = tmp_path / f"dets_{name}_{level:g}.pt"
-            torch.save([_frame_record(d) for d in frames], det_path)
-            detections[(name, level)] = (frames, det_path)
-    for option, change in options.items():
-        config = change(TrackerConfig())
-        model_path = tmp_path / f"tracker_{option}.pt"
-        torch.jit.save(torch.jit.script(ScriptedTracker(config)), str(model_path))
-        for (name, level), (frames, det_path) in detections.items():
-            stem = f"{option}_{name}_{level:g}"
-            count = _python_txt(config, name, frames, tmp_path / f"python_{stem}.txt")
-            assert count > 50, f"{stem}: only {count} tracked objects; the comparison would say little"
-            jobs.append({"model": str(model_path), "detections": str(det_path), "out": str(tmp_path / f"out_{stem}.pt")})
-            expected.append(stem)
+    detections: dict[tuple[str, float, int], tuple[list[FrameDetections], Path]] = {}
+    jobs, python = [], {}
+    for options, sequences, levels, entries in PARITY_PLAN:
+        inputs = []
+        for i, (name, num_frames) in enumerate(sequences.items()):
+            gt = read_mots_txt(kitti_mots_dir / "instances_txt" / f"{name}.txt", name=name)
+            height, width = gt.image_size
+            for level in levels:
+                key = (name, level, num_frames)
+                if key not in detections:
+                    oracle = bench.make_oracle_detections(gt, num_frames, base.scaled(level), seed=i * 1009 + int(level * 1000))
+                    frames = [f.decode(height, width) for f in oracle]
+                    det_path = tmp_path / f"dets_{name}_{level:g}_{num_frames}.pt"
+                    torch.save([_frame_record(d) for d in frames], det_path)
+                    detections[key] = (frames, det_path)
+                inputs.append((name, level, num_frames))
+        for option, change in options.items():
+            config = change(TrackerConfig())
+            model_path = tmp_path / f"tracker_{option}.pt"
+            torch.jit.save(torch.jit.script(ScriptedTracker(config)), str(model_path))
+            runs = []
+            for name, level, num_frames in inputs:
+                frames, det_path = detections[(name, level, num_frames)]
+                stem = f"{option}_{name}_{level:g}"
+                path = tmp_path / f"python_{stem}.txt"
+                python[stem] = (path, _python_txt(config, name, frames, path))
+                for entry in entries:
+                    runs.append({
+                        "detections": str(det_path), "out": str(tmp_path / f"out_{entry}_{stem}.pt"), "entry": entry,
+                        "key": f"{entry}_{stem}", "stem": stem, "name": name,
+                    })
+            jobs.append({"model": str(model_path), "runs": runs})
     (tmp_path / "jobs.json").write_text(json.dumps(jobs))
     (tmp_path / "runner.py").write_text(RUNNER)
     env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", PYTHONPATH="")
@@ -176,25 +213,41 @@ def _run_parity(tmp_path: Path, kitti_mots_dir: Path, options: dict, sequences: 
         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert f"jobs {len(jobs)}" in proc.stdout
-    for stem in expected:
-        results = torch.load(tmp_path / f"out_{stem}.pt", weights_only=True)
-        name = stem.split("_")[1]
-        _scripted_txt(name, results, tmp_path / f"scripted_{stem}.txt")
-        want = (tmp_path / f"python_{stem}.txt").read_bytes()
-        got = (tmp_path / f"scripted_{stem}.txt").read_bytes()
-        assert got == want, f"{stem}: the scripted tracker's txt differs from the Python tracker's"
-    return expected
+    total = sum(len(job["runs"]) for job in jobs)
+    assert f"runs {total}" in proc.stdout
+    compared = {}
+    for job in jobs:
+        for run in job["runs"]:
+            key = run["key"]
+            scripted_path = tmp_path / f"scripted_{key}.txt"
+            _scripted_txt(run["name"], torch.load(run["out"], weights_only=True), scripted_path)
+            python_path, count = python[run["stem"]]
+            compared[key] = (python_path.read_bytes(), scripted_path.read_bytes(), count)
+    return compared
 
 
-def test_parity_with_the_python_tracker_in_a_torch_only_process(tmp_path: Path, kitti_mots_dir: Path) -> None:
-    compared = _run_parity(tmp_path, kitti_mots_dir, PARITY_OPTIONS, PARITY_SEQUENCES, PARITY_LEVELS)
-    assert len(compared) == len(PARITY_OPTIONS) * len(PARITY_SEQUENCES) * len(PARITY_LEVELS)
+def _check_parity(parity: dict[str, tuple[bytes, bytes, int]], entry: str, options: dict, sequences: dict[str, int], levels: tuple[float, ...]) -> None:
+    """The scripted tracker's txt equals the Python tracker's, byte for byte, for every case
+    (each file holding enough tracked objects for the comparison to say something)."""
+    for option in options:
+        for name in sequences:
+            for level in levels:
+                key = f"{entry}_{option}_{name}_{level:g}"
+                want, got, count = parity[key]
+                assert count > 50, f"{key}: only {count} tracked objects; the comparison would say little"
+                assert got == want, f"{key}: the scripted tracker's txt differs from the Python tracker's"
 
 
-def test_parity_of_the_other_options(tmp_path: Path, kitti_mots_dir: Path) -> None:
-    compared = _run_parity(tmp_path, kitti_mots_dir, MORE_OPTIONS, {"0014": 30}, (0.5,))
-    assert len(compared) == len(MORE_OPTIONS)
+def test_parity_with_the_python_tracker_in_a_torch_only_process(parity) -> None:
+    _check_parity(parity, "forward", PARITY_OPTIONS, PARITY_SEQUENCES, PARITY_LEVELS)
+
+
+def test_parity_of_the_other_options(parity) -> None:
+    _check_parity(parity, "forward", MORE_OPTIONS, {"0014": 30}, (0.5,))
+
+
+def test_parity_of_forward_crops(parity) -> None:
+    _check_parity(parity, "forward_crops", PARITY_OPTIONS, PARITY_SEQUENCES, PARITY_LEVELS)
 
 
 # -- unit tests ------------------------------------------------------------------------------
@@ -328,3 +381,64 @@ def test_a_sequence_after_reset_gives_the_same_tracks(scripted_default) -> None:
         runs.append([(o["track_ids"].tolist(), o["masks"].numpy().tobytes()) for o in outs])
         assert len(tracker.crops) == tracker.track_ids.numel() == tracker.mask_boxes.shape[0]
     assert runs[0] == runs[1]
+
+
+def _as_crops(args: tuple, pad: int = 0) -> tuple:
+    """:meth:`forward_crops` inputs from :func:`_frame`'s tensors: each mask's tight box grown by
+    ``pad`` pixels (clamped to the frame), so the crops need not be tight."""
+    boxes, labels, scores, masks, emb = args
+    crops, offsets = [], []
+    for m in masks:
+        ys, xs = torch.nonzero(m, as_tuple=True)
+        x1, y1 = max(int(xs.min()) - pad, 0), max(int(ys.min()) - pad, 0)
+        x2, y2 = min(int(xs.max()) + 1 + pad, W), min(int(ys.max()) + 1 + pad, H)
+        crops.append(m[y1:y2, x1:x2].clone())
+        offsets.append([x1, y1])
+    return boxes, labels, scores, crops, torch.tensor(offsets, dtype=torch.int64).reshape(-1, 2), H, W, emb
+
+
+def test_forward_crops_gives_forward_s_tracks_from_loose_crops(scripted_default) -> None:
+    tracker = scripted_default
+    frames = [
+        _frame([(0, 0, 20, 20), (10, 10, 30, 30)], [1, 1], [0, 1], scores=[0.9, 0.99]),
+        _frame([(1, 0, 21, 20), (11, 10, 31, 30), (40, 0, 50, 35)], [1, 1, 2], [0, 1, 2]),
+        _frame([], [], []),
+        _frame([(2, 1, 22, 21)], [1], [0]),
+    ]
+    full, cropped = [], []
+    tracker.reset()
+    for _, args in frames:
+        out = tracker(*args)
+        full.append((out["track_ids"].tolist(), out["boxes"].tolist(), out["masks"].numpy().tobytes()))
+    tracker.reset()
+    for _, args in frames:
+        if args[0].shape[0] == 0:
+            out, crops = tracker.forward_crops(args[0], args[1], args[2], [], torch.zeros(0, 2, dtype=torch.int64), H, W, args[4])
+        else:
+            out, crops = tracker.forward_crops(*_as_crops(args, pad=3))
+        masks = torch.zeros(len(crops), H, W, dtype=torch.bool)
+        for i, ((x1, y1, x2, y2), crop) in enumerate(zip(out["mask_boxes"].tolist(), crops)):
+            assert crop.shape == (y2 - y1, x2 - x1)
+            masks[i, y1:y2, x1:x2] = crop
+        cropped.append((out["track_ids"].tolist(), out["boxes"].tolist(), masks.numpy().tobytes()))
+    assert cropped == full
+    assert [ids for ids, _, _ in full] == [[1, 2], [1, 2, 3], [], [1]]
+    tracker.reset()
+    out, crops = tracker.forward_crops(*_as_crops(frames[0][1]))
+    assert out["mask_boxes"].tolist() == [[0, 0, 20, 20], [10, 10, 30, 30]]
+    assert not bool(crops[0][10:20, 10:20].any()) and bool(crops[1].all())
+
+
+def test_forward_crops_refuses_crops_outside_the_frame_and_bad_offsets(scripted_default) -> None:
+    tracker = scripted_default
+    tracker.reset()
+    _, args = _frame([(0, 0, 10, 10)], [1], [0])
+    boxes, labels, scores, crops, offsets, h, w, emb = _as_crops(args)
+    with pytest.raises(Exception, match="does not fit"):
+        tracker.forward_crops(boxes, labels, scores, crops, torch.tensor([[W - 5, 0]]), h, w, emb)
+    with pytest.raises(Exception, match="offsets must be"):
+        tracker.forward_crops(boxes, labels, scores, crops, offsets.float(), h, w, emb)
+    with pytest.raises(Exception, match="crops\\[0\\] must be"):
+        tracker.forward_crops(boxes, labels, scores, [crops[0][0]], offsets, h, w, emb)
+    with pytest.raises(Exception, match="boxes must be"):
+        tracker.forward_crops(boxes, labels, scores, crops + crops, torch.cat([offsets, offsets]), h, w, emb)

@@ -22,7 +22,13 @@ instead of NumPy's, so costs and Kalman states can differ from the NumPy tracker
 bits; a decision differs only when a cost lies that close to a threshold or to another cost.
 
 Masks are kept as tight crops with their boxes, so mask work follows the objects' size, not
-the frame's; only the input scan and the returned ``[M, H, W]`` masks are full-frame.
+the frame's; in :meth:`ScriptedTracker.forward` only the input scan and the returned ``[M, H, W]``
+masks are full-frame. :meth:`ScriptedTracker.forward_crops` takes and returns crops (same
+decisions, same state), for a caller whose detector pastes masks into boxes.
+
+Speed: per-track bookkeeping is tensor operations, each costing microseconds of dispatch in the
+TorchScript interpreter, so a frame costs a few hundred of them; the assignment runs on Python
+lists (see ``bench/scripted_tracker_speed.py`` for the measured ratios).
 """
 
 from typing import Dict, List, Tuple
