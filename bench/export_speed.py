@@ -128,8 +128,8 @@ def scripted_over_eager(
         eager_call()
         for _ in range(3):  # the profiling executor specialises and optimises over the first calls
             scripted_call()
-        if program is not None:
-            program_call()
+            if program is not None:
+                program_call()  # its tail is TorchScript too
         for _ in range(repeats):
             for name, call in variants:  # alternating: a load change hits every variant alike
                 _sync(device)
