@@ -81,8 +81,9 @@ RUNNER = textwrap.dedent(
         return masks
 
     def crop(mask):
-        rows = torch.nonzero(mask.any(1)).reshape(-1)
-        cols = torch.nonzero(mask.any(0)).reshape(-1)
+        data = mask.to(torch.uint8)  # max over bytes: torch's any() over a bool frame is far slower
+        rows = torch.nonzero(data.amax(1)).reshape(-1)
+        cols = torch.nonzero(data.amax(0)).reshape(-1)
         if rows.numel() == 0:
             return mask[:0, :0].clone(), 0, 0
         y1, y2, x1, x2 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
@@ -103,18 +104,21 @@ RUNNER = textwrap.dedent(
     runs = 0
     for job in jobs:
         tracker = torch.jit.load(job["model"])
-        for run in job["runs"]:
-            tracker.reset()
-            results = []
-            for frame in torch.load(run["detections"], weights_only=True):
-                out, crops, offsets, size = track(tracker, frame, run["entry"])
-                results.append({
-                    "track_ids": out["track_ids"], "classes": out["classes"], "scores": out["scores"], "boxes": out["boxes"],
-                    "crops": crops, "offsets": torch.tensor(offsets, dtype=torch.int64).reshape(-1, 2),
-                    "size": torch.tensor(size, dtype=torch.int64),
-                })
-            torch.save(results, run["out"])
-            runs += 1
+        # The deployed executor optimises each method on its first calls (about a CPU second per
+        # model); jobs marked so run the same graph unoptimised, which skips that warm-up.
+        with torch.jit.optimized_execution(job["optimized"]):
+            for run in job["runs"]:
+                tracker.reset()
+                results = []
+                for frame in torch.load(run["detections"], weights_only=True):
+                    out, crops, offsets, size = track(tracker, frame, run["entry"])
+                    results.append({
+                        "track_ids": out["track_ids"], "classes": out["classes"], "scores": out["scores"], "boxes": out["boxes"],
+                        "crops": crops, "offsets": torch.tensor(offsets, dtype=torch.int64).reshape(-1, 2),
+                        "size": torch.tensor(size, dtype=torch.int64),
+                    })
+                torch.save(results, run["out"])
+                runs += 1
     leaked = sorted(m for m in sys.modules if m == "segtrack" or m.startswith("segtrack."))
     assert not leaked, leaked
     print("runs", runs)
@@ -158,10 +162,11 @@ def _scripted_txt(name: str, results: list[dict], path: Path) -> None:
     write_mots_txt(path, MotsSequence.from_objects(name, objects))
 
 
-# What the parity fixture runs: (option table, sequences -> frames, noise levels, entries).
+# What the parity fixture runs: (option table, sequences -> frames, noise levels, entries, whether
+# with the deployed (optimising) TorchScript executor).
 PARITY_PLAN = (
-    (PARITY_OPTIONS, PARITY_SEQUENCES, PARITY_LEVELS, ("forward", "forward_crops")),
-    (MORE_OPTIONS, {"0014": 30}, (0.5,), ("forward",)),
+    (PARITY_OPTIONS, PARITY_SEQUENCES, PARITY_LEVELS, ("forward", "forward_crops"), True),
+    (MORE_OPTIONS, {"0014": 30}, (0.5,), ("forward",), False),
 )
 
 
@@ -175,7 +180,7 @@ def parity(tmp_path_factory: pytest.TempPathFactory, kitti_mots_dir: Path) -> di
     base = bench.Noise(drop=0.1, morph=0.5, embedding=0.7, fp=1.0)
     detections: dict[tuple[str, float, int], tuple[list[FrameDetections], Path]] = {}
     jobs, python = [], {}
-    for options, sequences, levels, entries in PARITY_PLAN:
+    for options, sequences, levels, entries, optimized in PARITY_PLAN:
         inputs = []
         for i, (name, num_frames) in enumerate(sequences.items()):
             gt = read_mots_txt(kitti_mots_dir / "instances_txt" / f"{name}.txt", name=name)
@@ -204,7 +209,7 @@ def parity(tmp_path_factory: pytest.TempPathFactory, kitti_mots_dir: Path) -> di
                         "detections": str(det_path), "out": str(tmp_path / f"out_{entry}_{stem}.pt"), "entry": entry,
                         "key": f"{entry}_{stem}", "stem": stem, "name": name,
                     })
-            jobs.append({"model": str(model_path), "runs": runs})
+            jobs.append({"model": str(model_path), "runs": runs, "optimized": optimized})
     (tmp_path / "jobs.json").write_text(json.dumps(jobs))
     (tmp_path / "runner.py").write_text(RUNNER)
     env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", PYTHONPATH="")

@@ -108,30 +108,49 @@ def _tighten_crops(crops: List[Tensor], offsets: Tensor) -> Tuple[List[Tensor], 
     if n == 0:
         return [], torch.zeros(0, 4, dtype=torch.int64), torch.zeros(0, dtype=torch.int64)
     tight: List[Tensor] = []
-    boxes: List[Tensor] = []
-    empty = torch.zeros(4, dtype=torch.int64)
+    rows_out: List[List[int]] = []
+    areas: List[int] = []
+    xy: List[List[int]] = offsets.tolist()
     for i in range(n):
         crop = crops[i]
         if crop.numel() == 0:
             tight.append(crop[:0, :0].clone())
-            boxes.append(empty)
+            rows_out.append([0, 0, 0, 0])
+            areas.append(0)
             continue
         data = crop.to(torch.uint8)
-        rows = torch.nonzero(data.amax(1)).reshape(-1)
-        if rows.numel() == 0:
+        rows: List[int] = data.amax(1).to(torch.int64).tolist()
+        y1 = _first_set(rows)
+        if y1 < 0:
             tight.append(crop[:0, :0].clone())
-            boxes.append(empty)
+            rows_out.append([0, 0, 0, 0])
+            areas.append(0)
             continue
-        cols = torch.nonzero(data.amax(0)).reshape(-1)
-        box = torch.stack([cols[0], rows[0], cols[-1] + 1, rows[-1] + 1])
-        boxes.append(box)
-        local: List[int] = box.tolist()
-        tight.append(crop[local[1] : local[3], local[0] : local[2]].clone())
-    offset4 = offsets.repeat(1, 2)
-    stacked = torch.stack(boxes)
-    frame_boxes = torch.where(stacked[:, 2:3] > stacked[:, 0:1], stacked + offset4, stacked)
-    areas = torch.tensor([_area(c) for c in tight], dtype=torch.int64)
-    return tight, frame_boxes, areas
+        cols: List[int] = data.amax(0).to(torch.int64).tolist()
+        x1 = _first_set(cols)
+        y2 = _end_set(rows)
+        x2 = _end_set(cols)
+        tight.append(crop[y1:y2, x1:x2].clone())
+        x, y = xy[i][0], xy[i][1]
+        rows_out.append([x + x1, y + y1, x + x2, y + y2])
+        areas.append(int(data.sum(dtype=torch.int32)))
+    return tight, torch.tensor(rows_out, dtype=torch.int64), torch.tensor(areas, dtype=torch.int64)
+
+
+def _first_set(flags: List[int]) -> int:
+    """Index of the first non-zero flag, -1 if none."""
+    for k in range(len(flags)):
+        if flags[k] != 0:
+            return k
+    return -1
+
+
+def _end_set(flags: List[int]) -> int:
+    """One past the last non-zero flag, 0 if none."""
+    k = len(flags)
+    while k > 0 and flags[k - 1] == 0:
+        k -= 1
+    return k
 
 
 def _intersections(crops_a: List[Tensor], boxes_a: Tensor, crops_b: List[Tensor], boxes_b: Tensor) -> Tensor:
@@ -170,21 +189,22 @@ def _unused(values: List[int], used: List[int]) -> List[int]:
     return out
 
 
-def _disjoint_crops(crops: List[Tensor], boxes: Tensor, ranked: List[int]) -> List[Tensor]:
+def _disjoint_crops(crops: List[Tensor], boxes: Tensor, ranked: List[int]) -> Tuple[List[Tensor], List[int]]:
     """``output.make_disjoint_crops``: a pixel several masks claim stays with the first of them
     in ``ranked`` (positions into ``crops``, best first); the others lose it. Crops that lose
-    nothing are returned as given."""
+    nothing are returned as given; also returns the positions of those that lost pixels."""
     n = len(crops)
     out = [c for c in crops]
+    changed: List[int] = []
     if n < 2:
-        return out
+        return out, changed
     rank = [0] * n
     for position, index in enumerate(ranked):
         rank[index] = position
     box_rows: List[List[int]] = boxes.tolist()
     for i in range(n):
         ax1, ay1, ax2, ay2 = box_rows[i][0], box_rows[i][1], box_rows[i][2], box_rows[i][3]
-        changed = False
+        changed_here = False
         mine = crops[i]
         for j in range(n):
             if j == i or rank[j] >= rank[i]:
@@ -193,15 +213,17 @@ def _disjoint_crops(crops: List[Tensor], boxes: Tensor, ranked: List[int]) -> Li
             x1, y1, x2, y2 = max(ax1, bx1), max(ay1, by1), min(ax2, bx2), min(ay2, by2)
             if x2 <= x1 or y2 <= y1:
                 continue
-            if not changed:
+            if not changed_here:
                 mine = crops[i].clone()
-                changed = True
+                changed_here = True
             # A slice assignment, not ``&=`` on a view: TorchScript compiles the latter out of place.
             mine[y1 - ay1 : y2 - ay1, x1 - ax1 : x2 - ax1] = (
                 mine[y1 - ay1 : y2 - ay1, x1 - ax1 : x2 - ax1] & ~crops[j][y1 - by1 : y2 - by1, x1 - bx1 : x2 - bx1]
             )
         out[i] = mine
-    return out
+        if changed_here:
+            changed.append(i)
+    return out, changed
 
 
 class ScriptedTracker(nn.Module):
@@ -406,11 +428,15 @@ class ScriptedTracker(nn.Module):
         scores = scores.to(device=cpu, dtype=torch.float32)
         embeddings = embeddings.to(device=cpu, dtype=torch.float32)
         if n > 0:
-            if not bool(torch.isfinite(scores).all()) or float(scores.min()) < 0.0 or float(scores.max()) > 1.0:
+            valid = torch.isfinite(scores).all() & (scores >= 0.0).all() & (scores <= 1.0).all()
+            valid = valid & torch.isfinite(boxes).all() & torch.isfinite(embeddings).all()
+            if bool(valid):
+                pass
+            elif not bool(torch.isfinite(scores).all()) or float(scores.min()) < 0.0 or float(scores.max()) > 1.0:
                 raise ValueError("ScriptedTracker: scores must lie in [0, 1], got range [{}, {}]".format(float(scores.min()), float(scores.max())))
-            if not bool(torch.isfinite(boxes).all()):
+            elif not bool(torch.isfinite(boxes).all()):
                 raise ValueError("ScriptedTracker: boxes contain NaN or infinite values")
-            if not bool(torch.isfinite(embeddings).all()):
+            else:
                 raise ValueError("ScriptedTracker: embeddings contain NaN or infinite values")
             dim = int(embeddings.shape[1])
             if self.embedding_dim < 0:
@@ -692,18 +718,22 @@ class ScriptedTracker(nn.Module):
         live_list: List[int] = live.tolist()
         ranked: List[int] = order.tolist()
         boxes = self.mask_boxes[live]
-        disjoint = _disjoint_crops([self.crops[i] for i in live_list], boxes, ranked)
-        areas = torch.tensor([_area(c) for c in disjoint], dtype=torch.int64)
+        disjoint, changed = _disjoint_crops([self.crops[i] for i in live_list], boxes, ranked)
+        areas = self.mask_areas[live]
+        if len(changed) > 0:
+            areas = areas.clone()
+            areas[torch.tensor(changed, dtype=torch.int64)] = torch.tensor([_area(disjoint[i]) for i in changed], dtype=torch.int64)
         classes = self.track_classes[live]
         min_area = torch.zeros_like(classes)
         for k in range(len(self.class_ids)):
             min_area = torch.where(classes == self.class_ids[k], torch.full_like(classes, self.min_mask_areas[k]), min_area)
         keep = (areas > 0) & (areas >= min_area)
         kept: List[int] = torch.nonzero(keep).reshape(-1).tolist()
+        selected = live[keep]
         return {
-            "track_ids": self.track_ids[live][keep],
+            "track_ids": self.track_ids[selected],
             "classes": classes[keep],
-            "scores": self.scores[live][keep],
-            "boxes": self.boxes[live][keep],
+            "scores": self.scores[selected],
+            "boxes": self.boxes[selected],
             "mask_boxes": boxes[keep],
         }, [disjoint[i] for i in kept]
