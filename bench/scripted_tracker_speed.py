@@ -22,7 +22,6 @@ import dataclasses
 import importlib
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import torch
@@ -52,6 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--option", choices=sorted(OPTIONS), default="default")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    parser.add_argument("--clock", choices=sorted(oracle_tracking.CLOCKS), default="wall", help="wall or process CPU time")
+    parser.add_argument("--freeze", action="store_true", help="also time torch.jit.freeze of the loaded module")
     parser.add_argument("--baseline", help="module with another ScriptedTracker to time in the same run")
     parser.add_argument("--baseline-path", type=Path, help="directory to import --baseline from")
     args = parser.parse_args(argv)
@@ -97,29 +98,34 @@ def main(argv: list[str] | None = None) -> int:
             scripted[name] = torch.jit.load(str(saved))
             if hasattr(scripted[name], "forward_crops"):
                 scripted[f"{name.split(' (')[0]}.forward_crops"] = scripted[name]
+                if args.freeze:
+                    frozen = torch.jit.freeze(scripted[name].eval(), preserved_attrs=["forward_crops", "reset"])
+                    scripted["frozen (loaded)"] = frozen
+                    scripted["frozen.forward_crops"] = frozen
 
+    clock = oracle_tracking.CLOCKS[args.clock]
     python_s: list[float] = []
     scripted_s: dict[str, list[float]] = {name: [] for name in scripted}
     for _ in range(args.repeats):
         tracker = Tracker(config)
-        start = time.perf_counter()
+        start = clock()
         for d in frames:
             tracker.update(d)
-        python_s.append(time.perf_counter() - start)
+        python_s.append(clock() - start)
         for name, module in scripted.items():
             module.reset()
             if name.endswith(".forward_crops"):
-                start = time.perf_counter()
+                start = clock()
                 for c in crop_inputs:
                     module.forward_crops(*c)
             else:
-                start = time.perf_counter()
+                start = clock()
                 for x in inputs:
                     module(*x)
-            scripted_s[name].append(time.perf_counter() - start)
+            scripted_s[name].append(clock() - start)
     n = len(frames)
     py_fps = n / min(python_s)
-    print(f"sequence {args.sequence}, {n} frames, noise {args.noise}, option {args.option}, threads {args.threads}")
+    print(f"sequence {args.sequence}, {n} frames, noise {args.noise}, option {args.option}, threads {args.threads}, clock {args.clock}")
     print(f"python Tracker            {py_fps:8.1f} frames/s (best of {args.repeats})")
     for name, seconds in scripted_s.items():
         warm = seconds[1:] if len(seconds) > 1 else seconds
