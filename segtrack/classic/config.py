@@ -50,7 +50,7 @@ class BlobConfig:
 
     open_size: int = 3  # opening kernel (removes speckle), pixels at the modelled size; 0 = none
     close_size: int = 5  # closing kernel (fills holes), pixels at the modelled size; 0 = none
-    min_area: int = 40  # smaller regions are dropped (source pixels)
+    min_area: int = 80  # smaller regions are dropped (source pixels); tuned on train (40 before the split)
 
 
 @dataclass
