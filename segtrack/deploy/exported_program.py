@@ -312,7 +312,7 @@ def export_network_program(
 
     net = copy.deepcopy(net).float().cpu().eval()
     dense = DenseStage(net, keep).eval()
-    state = _initial_state(net, dense, window, height, width)
+    state = _initial_state(net, height, width)
     frames = torch.rand((window, 3, height, width), generator=torch.Generator().manual_seed(VERIFY_FRAMES_SEED))
     try:
         with torch.no_grad():
@@ -424,7 +424,7 @@ def _check_archive(path: Path) -> Dict[str, Any]:
     return meta
 
 
-def _initial_state(net: nn.Module, dense: DenseStage, window: int, height: int, width: int) -> List[Tensor]:
+def _initial_state(net: nn.Module, height: int, width: int) -> List[Tensor]:
     """Zeros of the shapes the temporal module returns for frames of this size (the first window's state)."""
     with torch.no_grad():
         image_list, _ = net.transform(torch.zeros((1, 3, height, width)), None)
