@@ -108,8 +108,9 @@ def test_file_equals_segtrack_track_in_a_torch_only_process(setup: dict, tmp_pat
 
 
 def test_schedule_inside_the_file_any_push_size(setup: dict) -> None:
-    """Frames pushed one at a time, all at once or in uneven groups: the same frames come out,
-    once each, in order, with the same tracks; reset() starts ids again at 1."""
+    """Frames pushed one at a time, all at once, in uneven groups or through one reused buffer:
+    the same frames come out, once each, in order, with the same tracks; reset() starts ids
+    again at 1."""
     module, meta = torch.jit.load(str(setup["model"])), read_metadata(setup["model"])
     assert (meta["window"], meta["keep"], meta["offset"]) == (T, 2, 0)  # bilstm: keep T // 2
     files = frame_files(setup["frames"])
@@ -123,7 +124,17 @@ def test_schedule_inside_the_file_any_push_size(setup: dict) -> None:
             start += n
         return out + module.finish()
 
-    runs = [run([1] * FRAMES), run([FRAMES]), run([3, 1, 5])]
+    def run_reusing_one_buffer() -> list[dict]:
+        # a caller that overwrites its frame memory after each push (libtorch's from_blob on a reused buffer)
+        module.reset()
+        buffer, out = torch.empty_like(images[:1]), []
+        for i in range(FRAMES):
+            buffer.copy_(images[i:i + 1])
+            out.extend(module(buffer))
+            buffer.zero_()
+        return out + module.finish()
+
+    runs = [run([1] * FRAMES), run([FRAMES]), run([3, 1, 5]), run_reusing_one_buffer()]
     # frames come out as soon as their window ran: after frames 4, 6, 8 and at finish
     module.reset()
     emitted = [len(module(images[i:i + 1])) for i in range(FRAMES)] + [len(module.finish())]
@@ -176,12 +187,14 @@ def test_resize_inside_the_file_is_opencv_area_within_one_level(setup: dict, car
     assert tuple(module.network_size(432, 768)) == (48, 85)  # inference_size's rule
     module.reset()
     module(torch.from_numpy(rgb).permute(2, 0, 1)[None])
-    for size in ((48, 85), (100, 40), (500, 900)):  # down, mixed (bilinear), up (bilinear)
+    # down (area average): off by one at < 0.1 % of the pixels; up or up-and-down (OpenCV's
+    # fixed-point interpolation, here float64): off by one at ~6 %; an integer factor: exact
+    for size, share in (((48, 85), 1e-3), ((100, 40), 1e-3), ((500, 900), 0.1), ((600, 400), 0.1), ((864, 1536), 0.0)):
         module.input_size = list(size)
         ours = module.resize(torch.from_numpy(rgb).permute(2, 0, 1)[None])[0].numpy().astype(int)
         theirs = cv2.resize(rgb, (size[1], size[0]), interpolation=cv2.INTER_AREA).astype(int)
         diff = np.abs(ours - theirs)
-        assert ours.shape == theirs.shape and diff.max() <= 1 and (diff > 0).mean() < 0.02, (size, diff.max(), (diff > 0).mean())
+        assert ours.shape == theirs.shape and diff.max() <= 1 and (diff > 0).mean() <= share, (size, diff.max(), (diff > 0).mean())
     # and the run over such a source writes tracks at the source size
     frames = write_clip(car_video, tmp_path / "big", frames=5, size=(144, 256))
     out = tmp_path / "big.txt"

@@ -28,11 +28,12 @@ Exactness. From the network's input on, every step is the Python runner's arithm
 :func:`segtrack.pipeline.streaming.frame_detections` (boxes scaled by the same float32 factors,
 mask probabilities resized bilinearly in chunks of 16, thresholded) and the tracker's decisions.
 The one step that is not bitwise is the resize *to* the input size when the source differs from
-it: the runner uses OpenCV's ``INTER_AREA``, this module the same area-weighted average computed
-in float64 with torch (bilinear for an upscale, as OpenCV does there), which differs from
-OpenCV's float32 / fixed-point arithmetic by at most one grey level, at few pixels. Sources at the
-input size (a car's camera, exported with ``--height/--width`` equal to its resolution) match
-byte for byte.
+it: the runner uses OpenCV's ``INTER_AREA``, this module the same weights (area average on a
+downscale, OpenCV's two-neighbour rule where an axis grows) computed in float64 with torch, which
+differs from OpenCV's float32 / fixed-point arithmetic by at most one grey level (on the real
+video: at under 0.1 % of the pixels on a downscale, ~6 % on an upscale, none at an integer
+factor), so detections may differ slightly. Sources at the input size (a car's camera, exported
+with ``--height/--width`` equal to its resolution) match byte for byte.
 
 Bad input raises ``RuntimeError`` (``torch.jit.Error`` once scripted) starting with
 ``segtrack tracked model:``.
@@ -266,11 +267,14 @@ def _round_half_even(x: float) -> int:
 
 
 def _resize_weights(source: int, target: int, linear: bool, device: torch.device) -> Tensor:
-    """``float64 [target, source]``: each output pixel's weights over the source pixels.
+    """``float64 [target, source]``: each output pixel's weights over the source pixels, by
+    OpenCV's ``INTER_AREA`` rules.
 
-    Area (``linear`` false): the share of each source pixel inside the output pixel's footprint
-    (OpenCV's ``INTER_AREA`` on a downscale); ``linear``: bilinear with half-pixel centres and
-    clamped edges (what ``INTER_AREA`` does when an axis grows).
+    Area (``linear`` false, neither axis grows): the share of each source pixel inside the output
+    pixel's footprint. Otherwise (an axis grows) OpenCV interpolates two neighbours on each axis:
+    output ``i`` starts at source ``s = floor(i * source / target)`` and takes the fraction ``f``
+    of the next pixel that the output pixel's footprint reaches into, ``f = frac((i + 1) -
+    (s + 1) * target / source)`` (0 where that is <= 0 or at the last source pixel).
     """
     j = torch.arange(source, dtype=torch.float64, device=device)
     i = torch.arange(target, dtype=torch.float64, device=device).unsqueeze(1)
@@ -280,5 +284,10 @@ def _resize_weights(source: int, target: int, linear: bool, device: torch.device
         high = (i + 1.0) * step
         overlap = torch.minimum(j + 1.0, high) - torch.maximum(j, low)
         return overlap.clamp(min=0.0) / step
-    centre = ((i + 0.5) * float(source) / float(target) - 0.5).clamp(0.0, float(source - 1))
-    return (1.0 - (centre - j).abs()).clamp(min=0.0)
+    start = torch.floor(i * (float(source) / float(target)))
+    frac = (i + 1.0) - (start + 1.0) * (float(target) / float(source))
+    frac = torch.where(frac <= 0.0, torch.zeros_like(frac), frac - torch.floor(frac))
+    last = start >= float(source - 1)
+    frac = torch.where(last, torch.zeros_like(frac), frac)
+    start = torch.where(last, torch.full_like(start, float(source - 1)), start)
+    return (j == start).to(torch.float64) * (1.0 - frac) + (j == start + 1.0).to(torch.float64) * frac
