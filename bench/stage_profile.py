@@ -116,7 +116,7 @@ STAGE_NOTES = {
     "association": "TrackRoIHeads._embed (mask-weighted pool or RoI features -> association head)",
     "network_other": "by difference: stream() and RoI-head glue no wrapper covers (checks, maskrcnn_inference, splits)",
     "to_source_size": "pipeline.frame_detections: boxes scaled, masks resized to the video size and thresholded",
-    "tracker": "Tracker.update, every detection kept (score thresholds 0)",
+    "tracker": "Tracker.update, every detection kept (score thresholds 0; F in a --score-floor column)",
     "writers": "MotsTxtWriter.write_frame + OverlayRenderer.render + OverlayVideoWriter.write",
 }
 BY_DIFFERENCE = ("pono", "network_other")
