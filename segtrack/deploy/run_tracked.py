@@ -138,9 +138,14 @@ def mots_lines(frame: int, result: Dict[str, torch.Tensor]) -> List[str]:
 def track_frames(
     module: torch.jit.ScriptModule, frames: Sequence[Tuple[int, Path]], device: str = "cpu"
 ) -> Iterator[Tuple[int, Dict[str, torch.Tensor]]]:
-    """``(frame index, tracked objects)`` for every frame, in order: one frame pushed at a time."""
+    """``(frame index, tracked objects)`` for every frame, in order: one frame pushed at a time.
+
+    Runs without TorchScript's graph optimisation: the number of detections and tracks changes
+    every frame, and the profiling executor re-specialises the graph for new shapes again and
+    again (about 6x slower on the test clip; same results).
+    """
     module.reset()
-    with torch.inference_mode():
+    with torch.inference_mode(), torch.jit.optimized_execution(False):
         for index, path in frames:
             image = read_frame(path).to(device)
             for result in module(image.unsqueeze(0)):

@@ -35,6 +35,11 @@ video: at under 0.1 % of the pixels on a downscale, ~6 % on an upscale, none at 
 factor), so detections may differ slightly. Sources at the input size (a car's camera, exported
 with ``--height/--width`` equal to its resolution) match byte for byte.
 
+Speed: run it with TorchScript's graph optimisation off (``torch.jit.optimized_execution(False)``,
+libtorch ``torch::jit::setGraphExecutorOptimize(false)``), as both runners do. Detection and
+track counts change every frame, and the profiling executor re-specialises for each new shape:
+about 6x slower on the test clip, with the same results.
+
 Bad input raises ``RuntimeError`` (``torch.jit.Error`` once scripted) starting with
 ``segtrack tracked model:``.
 """

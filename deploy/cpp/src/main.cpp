@@ -11,6 +11,7 @@
 
 #include <dlfcn.h>
 #include <ATen/Parallel.h>
+#include <torch/csrc/jit/runtime/graph_executor.h>
 #include <torch/script.h>
 
 #include <algorithm>
@@ -155,6 +156,9 @@ int run(const Options& o) {
       ++emitted;
     }
   };
+  // No graph optimisation: detection and track counts change every frame, and the profiling
+  // executor would re-specialise the graph for each new shape (about 6x slower; same results).
+  torch::jit::setGraphExecutorOptimize(false);
   c10::InferenceMode guard;
   auto started = std::chrono::steady_clock::now();
   module.get_method("reset")({});
