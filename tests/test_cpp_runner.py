@@ -2,7 +2,7 @@
 KITTI MOTS txt as the Python runner of the same network + tracker file, on a clip of the real video.
 
 The build goes to build/cpp in the repository (ignored by git) and is reused by later runs; a
-first build takes about 2 to 3 minutes on 2 loaded cores. Skipped only where cmake or a C++
+first build (configure + compile) took 40 s on 2 idle cores and 2 min 43 s at load 11. Skipped only where cmake or a C++
 compiler is missing.
 """
 
