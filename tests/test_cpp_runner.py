@@ -2,8 +2,8 @@
 KITTI MOTS txt as the Python runner of the same network + tracker file, on a clip of the real video.
 
 The build goes to build/cpp in the repository (ignored by git) and is reused by later runs; a
-first build (configure + compile) took 40 s on 2 idle cores and 2 min 43 s at load 11. Skipped only where cmake or a C++
-compiler is missing.
+first build (configure + compile) took 40 s on 2 idle cores and 2 min 43 s at load 11. Skipped
+only where cmake or a C++ compiler is missing.
 """
 
 from __future__ import annotations
