@@ -139,7 +139,7 @@ def end_to_end(args: argparse.Namespace) -> dict:
     profile_args = argparse.Namespace(
         config=names, height=args.e2e_height, width=args.e2e_width, window=args.e2e_window, rois=rois,
         detections=detections, reps=args.e2e_reps, warmup=args.e2e_warmup, device=args.device, half=False,
-        video=args.video,
+        video=args.video, score_floor=0.0,
     )
     profile = stage_profile.measure(profile_args)
     totals = profile["total_ms_per_frame"]
