@@ -25,6 +25,7 @@ from segtrack.deploy.exported_program import (
     export_exported_program,
     load_exported_program,
 )
+from segtrack.cli import main
 from segtrack.tracking import TrackerConfig
 
 from test_export_module import LOW_TRACKER, save_checkpoint, tiny_config
@@ -173,11 +174,17 @@ def test_whole_network_is_blocked_by_proposal_filtering() -> None:
     assert "_batched_nms_coordinate_trick" in str(info.value)  # torchvision's batched_nms after filtering
 
 
-def test_c4_layout_with_overlapping_windows(tmp_path: Path) -> None:
-    """Track R-CNN's C4 layout, keep = T/2 (a Bi-ConvLSTM without stream_overlap): verified on export."""
+def test_c4_layout_with_overlapping_windows(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """Track R-CNN's C4 layout, keep = T/2 (a Bi-ConvLSTM without stream_overlap), exported by
+    ``segtrack export --format exported-program``: verified on export."""
     ckpt = save_checkpoint(tmp_path / "c4.ckpt", tiny_config())
-    report = export_exported_program(ckpt, tmp_path / "c4.pt2", ProgramOptions(window=4, height=48, width=72))
-    meta = report["metadata"]
+    rc = main(["export", "--checkpoint", str(ckpt), "--out", str(tmp_path / "c4.pt2"), "--format", "exported-program",
+               "--window", "4", "--height", "48", "--width", "72"])
+    printed = capsys.readouterr().out
+    assert rc == 0 and "exported program, window 4 (keep 2), input 48x72, float32; verified:" in printed
+    _, meta = load_exported_program(tmp_path / "c4.pt2")
+    report = {"metadata": meta, "verify": {"detections": int(printed.split("verified: ")[1].split()[0]),
+                                           "max_abs_diff": float(printed.rsplit("= ", 1)[1])}}
     assert (meta["window"], meta["keep"], meta["num_state"], meta["level_names"]) == (4, 2, 2, ["0"])
     assert report["verify"]["detections"] > 0 and report["verify"]["max_abs_diff"] <= TOL
     model, _ = load_exported_program(tmp_path / "c4.pt2")
@@ -276,3 +283,24 @@ def test_verification_catches_a_wrong_program(fpn_export: dict, tmp_path: Path, 
     with pytest.raises(ExportedProgramError, match="differs from the eager network by|eager network found"):
         export_exported_program(fpn_export["ckpt"], tmp_path / "bad.pt2", ProgramOptions(window=T, height=H, width=W))
     assert not (tmp_path / "bad.pt2").exists()
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        ([], "needs --height and --width"),
+        (["--height", "64", "--width", "96", "--half"], "writes float32 for the CPU"),
+        (["--height", "64", "--width", "96", "--with-tracker"], "cannot be combined with --format exported-program"),
+    ],
+    ids=["no-size", "half", "with-tracker"],
+)
+def test_cli_refuses_what_the_program_cannot_be(fpn_export: dict, tmp_path: Path, capsys: pytest.CaptureFixture,
+                                                 extra: list, message: str) -> None:
+    out = tmp_path / "x.pt2"
+    rc = main(["export", "--checkpoint", str(fpn_export["ckpt"]), "--out", str(out), "--format", "exported-program", *extra])
+    assert rc == 2 and message in capsys.readouterr().err and not out.exists()
+
+
+def test_cli_keep_is_only_for_the_program(fpn_export: dict, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    rc = main(["export", "--checkpoint", str(fpn_export["ckpt"]), "--out", str(tmp_path / "x.pt"), "--keep", "1"])
+    assert rc == 2 and "--keep is for --format exported-program" in capsys.readouterr().err
