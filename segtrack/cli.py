@@ -23,7 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("synth", "render a built-in dataset (procedural video or replay of real annotations)"),
     "eval": ("evaluate", "score tracker results against ground truth (CLEAR-MOTS, HOTA, IDF1)"),
     "track": ("track", "run a trained model on a video, image folder or dataset (same as infer.py)"),
-    "tune": ("tune", "pick per-class tracker thresholds for a checkpoint on labelled sequences"),
+    "tune": ("tune", "pick tracker thresholds for a checkpoint (or, with --method classic, the classic tracker's knobs) on labelled sequences"),
     "export": ("export", "export a checkpoint as a TorchScript file for deployment"),
     "geometry": ("geometry", "distance, 3D tracks and warnings scored on KITTI 3D labels (geometry eval)"),
 }
