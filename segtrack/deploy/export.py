@@ -38,6 +38,7 @@ import torchvision
 
 from segtrack import __version__
 from segtrack.data.mots_objects import CLASS_NAMES
+from segtrack.deploy.compare import DetectionMismatch, compare_detections
 from segtrack.deploy.deployed_module import DeployedSegTrack
 from segtrack.deploy.load import quiet_jit_deprecation
 from segtrack.deploy.metadata import (
@@ -299,6 +300,20 @@ def _minimum_reason(net: torch.nn.Module) -> str:
             f"needs {_smallest_anchor_side(net)} px per side")
 
 
+def _verify_size(net: torch.nn.Module, cfg: ModelConfig, height: int | None, width: int | None) -> tuple[int, int]:
+    """The test frames' size: the export's fixed size, else the config's size for ``VERIFY_SIZE``.
+    Refused (:class:`ExportError`) below what the network can detect at: random frames at such a
+    size give "0 detections", which would pass for a working export."""
+    size = (height, width) if height is not None else inference_size(cfg, *VERIFY_SIZE)
+    smallest = minimum_input_side(net)
+    if min(size) < smallest:
+        raise ExportError(
+            f"the network cannot detect at the {size[0]}x{size[1]} test size (needs {smallest}x{smallest}: "
+            f"{_minimum_reason(net)}); check model_config min_size/max_size"
+        )
+    return size
+
+
 def _verify(
     net: torch.nn.Module,
     loaded: torch.jit.ScriptModule,
@@ -309,14 +324,7 @@ def _verify(
     dtype: str,
     device: str,
 ) -> dict[str, Any]:
-    size = (height, width) if height is not None else inference_size(cfg, *VERIFY_SIZE)
-    smallest = minimum_input_side(net)
-    if min(size) < smallest:
-        # Random frames at such a size give "0 detections", which would pass for a working export.
-        raise ExportError(
-            f"the network cannot detect at the {size[0]}x{size[1]} test size (needs {smallest}x{smallest}: "
-            f"{_minimum_reason(net)}); check model_config min_size/max_size"
-        )
+    size = _verify_size(net, cfg, height, width)
     frames = min(VERIFY_FRAMES, window)
     generator = torch.Generator().manual_seed(0)
     images = torch.randint(0, 256, (frames, 3, size[0], size[1]), dtype=torch.uint8, generator=generator)
@@ -326,18 +334,10 @@ def _verify(
             eager_dets, _ = net.stream(images.to(device).float().div(255.0).to(getattr(torch, dtype)), [], frames)
     except RuntimeError as err:
         raise ExportError(f"the exported module failed on a {frames}x3x{size[0]}x{size[1]} test window: {err}") from err
-    worst = 0.0
-    count = 0
-    for i, (a, b) in enumerate(zip(eager_dets, scripted_dets)):
-        if a["boxes"].shape[0] != b["boxes"].shape[0]:
-            raise ExportError(
-                f"frame {i} of the test window: eager network found {a['boxes'].shape[0]} detections, "
-                f"the exported module {b['boxes'].shape[0]}"
-            )
-        count += int(a["boxes"].shape[0])
-        for key in ("boxes", "scores", "masks", "embeddings"):
-            if a[key].numel():
-                worst = max(worst, float((a[key].double() - b[key].double()).abs().max()))
+    try:
+        worst, count = compare_detections(eager_dets, scripted_dets)
+    except DetectionMismatch as err:
+        raise ExportError(f"the test window: {err}") from None
     tolerance = VERIFY_TOLERANCE[dtype]
     if worst > tolerance:
         raise ExportError(f"the exported module differs from the eager network by {worst:.3g} (> {tolerance})")
@@ -353,13 +353,7 @@ def _verify_tracked(
     width: int | None,
 ) -> dict[str, Any]:
     """Loaded tracked file == the eager tracked module over a short seeded sequence."""
-    size = (height, width) if height is not None else inference_size(cfg, *VERIFY_SIZE)
-    smallest = minimum_input_side(net)
-    if min(size) < smallest:
-        raise ExportError(
-            f"the network cannot detect at the {size[0]}x{size[1]} test size (needs {smallest}x{smallest}: "
-            f"{_minimum_reason(net)}); check model_config min_size/max_size"
-        )
+    size = _verify_size(net, cfg, height, width)
     generator = torch.Generator().manual_seed(0)
     frames = torch.randint(0, 256, (VERIFY_SEQUENCE, 3, size[0], size[1]), dtype=torch.uint8, generator=generator)
     device = eager.net.reference.device

@@ -62,6 +62,7 @@ from torchvision.models.detection.image_list import ImageList
 from torchvision.models.detection.rpn import concat_box_prediction_layers
 
 from segtrack import __version__
+from segtrack.deploy.compare import DetectionMismatch, compare_detections
 from segtrack.deploy.load import quiet_jit_deprecation
 from segtrack.pipeline import default_keep, resolve_tracker_config
 from segtrack.utils.atomic import atomic_write_bytes
@@ -446,29 +447,13 @@ def _verify(net: nn.Module, data: bytes, frames: Tensor, keep: int) -> Dict[str,
         with torch.no_grad():
             got, got_state = model.stream(uint8, [], keep)
             want, want_state = net.stream(uint8.float().div(255.0), [], keep)
-    worst, count = compare_detections(want, got)
+    try:
+        worst, count = compare_detections(want, got, "the exported program")
+    except DetectionMismatch as err:
+        raise ExportedProgramError(str(err)) from None
     for a, b in zip(want_state, got_state):
         worst = max(worst, float((a - b).abs().max()))
     if worst > VERIFY_TOLERANCE:
         raise ExportedProgramError(f"the exported program differs from the eager network by {worst:.3g} (> {VERIFY_TOLERANCE})")
     return {"frames": int(frames.shape[0]), "size": list(frames.shape[2:]), "detections": count,
             "max_abs_diff": worst, "tolerance": VERIFY_TOLERANCE}
-
-
-def compare_detections(want: List[Dict[str, Tensor]], got: List[Dict[str, Tensor]]) -> Tuple[float, int]:
-    """``(largest |difference| over boxes/scores/masks/embeddings, detections)``; raises
-    :class:`ExportedProgramError` when the frames, counts or labels differ."""
-    if len(want) != len(got):
-        raise ExportedProgramError(f"{len(got)} frames of detections; expected {len(want)}")
-    worst, count = 0.0, 0
-    for i, (a, b) in enumerate(zip(want, got)):
-        if a["boxes"].shape[0] != b["boxes"].shape[0] or not torch.equal(a["labels"], b["labels"]):
-            raise ExportedProgramError(
-                f"frame {i}: eager network found {a['boxes'].shape[0]} detections (labels {a['labels'].tolist()}), "
-                f"the exported program {b['boxes'].shape[0]} (labels {b['labels'].tolist()})"
-            )
-        count += int(a["boxes"].shape[0])
-        for key in ("boxes", "scores", "masks", "embeddings"):
-            if a[key].numel():
-                worst = max(worst, float((a[key].double() - b[key].double()).abs().max()))
-    return worst, count
