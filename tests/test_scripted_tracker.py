@@ -9,7 +9,6 @@ scripted tracker saved with torch.jit.save and run in a subprocess that imports 
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
 import os
 import subprocess
@@ -25,18 +24,13 @@ from segtrack.data import MotsSequence, read_mots_txt, write_mots_txt
 from segtrack.deploy.scripted_tracker import ScriptedTracker
 from segtrack.tracking import FrameDetections, MaskCrop, TrackedObject, Tracker, TrackerConfig, tracked_to_mots
 
-BENCH = Path(__file__).resolve().parents[1] / "bench" / "oracle_tracking.py"
+from test_tracking_oracle import _bench  # bench/oracle_tracking.py loaded as a module
+
 # Val sequences and the number of frames of each (from frame 0) the parity test tracks.
 PARITY_SEQUENCES = {"0014": 40, "0016": 25}
 PARITY_LEVELS = (0.0, 0.5)
 
 
-def _bench():
-    spec = importlib.util.spec_from_file_location("oracle_tracking", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("oracle_tracking", module)  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
 
 
 def _low_scores(config: TrackerConfig) -> TrackerConfig:

@@ -52,6 +52,7 @@ from segtrack.deploy.metadata import (
     TRACKED_OUTPUTS,
     TRACKED_SIGNATURE,
     metadata_json,
+    training_record,
 )
 from segtrack.deploy.scripted_tracker import ScriptedTracker
 from segtrack.deploy.tracked_module import TrackedSegTrack
@@ -108,12 +109,7 @@ def export_checkpoint(
     See :func:`export_network` for the returned report.
     """
     net, cfg, ckpt_meta = load_network(checkpoint, map_location="cpu")
-    training = {
-        "checkpoint": str(checkpoint),
-        "epoch": ckpt_meta["epoch"],
-        "global_step": ckpt_meta["global_step"],
-        "hyper_parameters": ckpt_meta["hyper_parameters"],
-    }
+    training = training_record(checkpoint, ckpt_meta)
     tracker = resolve_tracker_config(tracker_config, ckpt_meta.get("tracker_config"))
     return export_network(net, cfg, out, options, tracker, training=training)
 

@@ -64,6 +64,7 @@ from torchvision.models.detection.rpn import concat_box_prediction_layers
 from segtrack import __version__
 from segtrack.deploy.compare import DetectionMismatch, compare_detections
 from segtrack.deploy.load import quiet_jit_deprecation
+from segtrack.deploy.metadata import training_record
 from segtrack.pipeline import default_keep, resolve_tracker_config
 from segtrack.utils.atomic import atomic_write_bytes
 
@@ -265,12 +266,7 @@ def export_exported_program(
     from segtrack.models.checkpoint import load_network
 
     net, cfg, ckpt_meta = load_network(checkpoint, map_location="cpu")
-    training = {
-        "checkpoint": str(checkpoint),
-        "epoch": ckpt_meta["epoch"],
-        "global_step": ckpt_meta["global_step"],
-        "hyper_parameters": ckpt_meta["hyper_parameters"],
-    }
+    training = training_record(checkpoint, ckpt_meta)
     tracker = tracker_config if tracker_config is not None else ckpt_meta.get("tracker_config")
     return export_network_program(net, cfg, out_path, options, tracker, training)
 

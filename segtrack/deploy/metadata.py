@@ -170,3 +170,14 @@ def metadata_json(meta: dict[str, Any]) -> str:
     """Serialise metadata (checked first); non-JSON values in hyper-parameters become strings."""
     check_metadata(meta, "metadata", contents=None)
     return json.dumps(meta, indent=2, sort_keys=True, default=str) + "\n"
+
+
+def training_record(checkpoint: str | os.PathLike, checkpoint_meta: dict[str, Any]) -> dict[str, Any]:
+    """``meta.json["training"]``: where the weights came from (the checkpoint's path, epoch, step and
+    hyper-parameters, from ``load_network``'s metadata); the same for every export format."""
+    return {
+        "checkpoint": str(checkpoint),
+        "epoch": checkpoint_meta["epoch"],
+        "global_step": checkpoint_meta["global_step"],
+        "hyper_parameters": checkpoint_meta["hyper_parameters"],
+    }
