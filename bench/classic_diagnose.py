@@ -31,9 +31,9 @@ import cv2
 import numpy as np
 import yaml
 
-from segtrack.classic import BackgroundModel, ClassicConfig, ClassicTracker, classify_blobs, extract_blobs
+from segtrack.classic import ClassicConfig, ClassicTracker
 from segtrack.classic.blobs import clean_foreground
-from segtrack.classic.motion import MotionField, flow_window, split_by_motion
+from segtrack.classic.regions import RegionFinder
 from segtrack.data import CAR, PEDESTRIAN, read_mots_txt, read_seqmap
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -119,20 +119,13 @@ def diagnose_sequence(root: Path, name: str, last: int, cfg: ClassicConfig, shee
     paths = [root / "image_02" / name / f"{k:06d}.png" for k in range(last + 1)]
     images = [cv2.cvtColor(cv2.imread(str(p)), cv2.COLOR_BGR2RGB) for p in paths]
     h, w = images[0].shape[:2]
-    background = BackgroundModel(cfg.background, (h, w))
-    if cfg.background.bootstrap_frames > 0:
-        background.bootstrap(images[: cfg.background.bootstrap_frames])
+    finder = RegionFinder(cfg, (h, w))
+    finder.bootstrap(images[: cfg.background.bootstrap_frames])
     tracker = ClassicTracker(cfg.tracker)
-    motion = MotionField(cfg.split.flow_scale)
     counts: Counter = Counter()
     for k, image in enumerate(images):
-        raw = background.apply(image)
-        blobs = extract_blobs(raw, (h, w), cfg.blobs)
-        if cfg.split.enabled:
-            classify_blobs(blobs, (h, w), cfg.classify)  # the split leaves pedestrians whole
-            grey = cv2.cvtColor(background.resize(image), cv2.COLOR_RGB2GRAY)
-            blobs = split_by_motion(blobs, motion.next(grey, flow_window(blobs, cfg.split, background.scale)), cfg.split, background.scale)
-        classify_blobs(blobs, (h, w), cfg.classify)
+        found = finder.find(image)
+        raw, blobs = found.foreground, found.blobs
         tracked = tracker.update(image, blobs)
         fg = cv2.resize(clean_foreground(raw, cfg.blobs), (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
         objs = by_frame.get(k, [])

@@ -4,7 +4,7 @@
         [--frames N] [--set section.key=value ...] [--baseline-set section.key=value ...] [--json]
 
 Decodes the video once into memory (decoding is timed on its own), then runs background ->
-blobs -> motion split -> classes -> tracker over the frames and, separately, the writers of ``segtrack track``
+blobs -> motion and colour splits -> classes -> tracker over the frames and, separately, the writers of ``segtrack track``
 (KITTI MOTS txt lines and the overlay video frame). Prints ms/frame per stage and frames/s of
 the tracker alone (wall clock, and by the process's CPU time, which stays meaningful when
 other programs share the cores) and with the writers, with the number of tracks and their lengths.
@@ -24,47 +24,35 @@ import cv2
 import numpy as np
 import yaml
 
-from segtrack.classic import BackgroundModel, ClassicConfig, ClassicTracker, classify_blobs, extract_blobs
-from segtrack.classic.motion import MotionField, flow_window, split_by_motion
+from segtrack.classic import ClassicConfig, ClassicTracker
+from segtrack.classic.regions import RegionFinder
 from segtrack.inference.writers import MotsTxtWriter, OverlayRenderer, OverlayVideoWriter
 
 def track_frames(frames: list[np.ndarray], cfg: ClassicConfig) -> dict:
-    """Background -> blobs -> motion split -> classes -> tracker over ``frames``, each stage timed."""
+    """Background -> blobs -> motion and colour splits, classes -> tracker over ``frames``, each stage timed."""
     h, w = frames[0].shape[:2]
-    times = {"background": 0.0, "blobs": 0.0, "motion": 0.0, "tracker": 0.0}
-    background = BackgroundModel(cfg.background, (h, w))
+    finder = RegionFinder(cfg, (h, w))
     t0 = time.perf_counter()
-    background.bootstrap(frames[: cfg.background.bootstrap_frames])
+    finder.bootstrap(frames[: cfg.background.bootstrap_frames])
     bootstrap = time.perf_counter() - t0
+    finder.seconds["background"] = 0.0
     tracker = ClassicTracker(cfg.tracker)
-    motion = MotionField(cfg.split.flow_scale)
+    tracker_s = 0.0
     cpu_start = time.process_time()
     outputs = []
     lengths: dict[int, int] = {}
     for image in frames:
+        blobs = finder.find(image).blobs
         a = time.perf_counter()
-        fg = background.apply(image)
-        b = time.perf_counter()
-        blobs = extract_blobs(fg, (h, w), cfg.blobs)
-        c = time.perf_counter()
-        if cfg.split.enabled:
-            classify_blobs(blobs, (h, w), cfg.classify)  # the split leaves pedestrians whole
-            grey = cv2.cvtColor(background.resize(image), cv2.COLOR_RGB2GRAY)
-            blobs = split_by_motion(blobs, motion.next(grey, flow_window(blobs, cfg.split, background.scale)), cfg.split, background.scale)
-        d = time.perf_counter()
-        classify_blobs(blobs, (h, w), cfg.classify)
         tracked = tracker.update(image, blobs)
-        e = time.perf_counter()
-        times["background"] += b - a
-        times["blobs"] += c - b
-        times["motion"] += d - c
-        times["tracker"] += e - d
+        tracker_s += time.perf_counter() - a
         outputs.append(tracked)
         for obj in tracked:
             lengths[obj.track_id] = lengths.get(obj.track_id, 0) + 1
     # CPU time of this process: what the stages cost when other programs share the cores.
     cpu = time.process_time() - cpu_start
-    return {"times": times, "outputs": outputs, "lengths": lengths, "background": background,
+    times = {**finder.seconds, "tracker": tracker_s}
+    return {"times": times, "outputs": outputs, "lengths": lengths, "background": finder.background,
             "bootstrap_s": bootstrap, "cpu_s": cpu}
 
 

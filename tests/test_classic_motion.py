@@ -11,7 +11,8 @@ import pytest
 from segtrack.classic import ClassicConfig, track_classic_source
 from segtrack.classic.blobs import blob_from_mask, extract_blobs
 from segtrack.classic.config import BlobConfig, ClassicConfigError, SplitConfig
-from segtrack.classic.motion import MotionField, needs_flow, split_by_motion, split_mask, two_means
+from segtrack.classic.grouping import two_means
+from segtrack.classic.motion import MotionField, needs_flow, split_by_motion, split_mask
 from segtrack.data import PEDESTRIAN
 from segtrack.data.mots_txt import read_mots_txt
 from pycocotools import mask as mask_utils

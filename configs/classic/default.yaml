@@ -27,6 +27,17 @@ split:                      # a region whose pixels move two ways is cut in two 
   max_parts: 3              # at most this many parts per region
   keep_pedestrians: false   # true: a region classified a pedestrian is not tried (val: car 28.03 -> 25.31, ped 38.39 -> 39.21)
   flow_scale: 1             # finest pyramid level of the flow: 0 full size (slow), 1 half, 2 quarter
+colour_split:               # a region of two side-by-side paints is cut in two (queued or parked vehicles that move alike)
+  enabled: false            # off: on held-out procedural clips car sMOTSA +0.8 / +1.1, pedestrian -1.3 / -1.4, 0.79x the speed (docs/classic.md)
+  min_region_area: 200      # smaller regions are never tried (source pixels)
+  min_chroma: 12.0          # CIELAB chroma a pixel needs to vote (glass, tyres, shadows and grey or white paint do not)
+  min_colour_distance: 60.0 # CIELAB (a, b) distance between the two groups' mean colours (tuned on 48 train clips)
+  min_separation: 4.5       # that distance over the groups' pooled std (one car's body, windows and shading: 2.6-3.6)
+  min_share: 0.2            # each group holds at least this share of the region's coloured pixels
+  max_column_overlap_car: 1.0         # a car region may be cut along any line (a car behind a car)
+  max_column_overlap_pedestrian: 0.3  # a pedestrian region only side by side (shirt and trousers are stacked)
+  min_area: 40              # a group's largest piece must have this many source pixels to be a part
+  max_parts: 3              # at most this many parts per region
 classify:                   # pedestrian = small + elongated + upright; everything else is a car
   pedestrian_max_area: 0.03       # share of the frame
   pedestrian_min_elongation: 1.6  # long / short side of the oriented box

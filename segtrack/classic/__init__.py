@@ -5,11 +5,13 @@ Intersections" (Veeraraghavan and Papanikolopoulos), one stage per module, in da
 :mod:`~segtrack.classic.background` (adaptive mixture of Gaussians) ->
 :mod:`~segtrack.classic.blobs` (morphology, connected components, oriented boxes) ->
 :mod:`~segtrack.classic.motion` (a region whose pixels move two ways is cut in two) ->
+:mod:`~segtrack.classic.colour` (a region of two side-by-side paints is cut in two; off by default) ->
 :mod:`~segtrack.classic.classify` (car or pedestrian from size and shape) ->
 :mod:`~segtrack.classic.tracker` (association: Hungarian or :mod:`~segtrack.classic.jpda`; the
 :mod:`~segtrack.classic.meanshift` colour cue; the :mod:`~segtrack.classic.ekf` that fuses them).
 :func:`track_classic_source` runs it over any source ``segtrack track`` reads and writes the same
-outputs; no checkpoint, no training. :mod:`~segtrack.classic.tune` picks its knobs on labelled
+outputs; no checkpoint, no training; :class:`~segtrack.classic.regions.RegionFinder` is the one path
+through the region stages. :mod:`~segtrack.classic.tune` picks its knobs on labelled
 sequences (``segtrack tune --method classic``).
 """
 

@@ -69,6 +69,29 @@ class SplitConfig:
 
 
 @dataclass
+class ColourSplitConfig:
+    """A region of two side-by-side colours is cut in two (see ``segtrack.classic.colour``).
+
+    Off by default: on held-out procedural sequences it moved car sMOTSA by +0.8 to +1.1 and
+    pedestrian sMOTSA by -1.3 to -1.4 (within the spread of those clips) at 0.79x the speed.
+    It is for scenes where differently painted vehicles queue or park side by side, which the
+    motion split cannot cut. The values below are those ``segtrack tune --method classic``
+    chose on 48 training sequences with it on.
+    """
+
+    enabled: bool = False  # try every large region after the motion split
+    min_region_area: int = 200  # smaller regions are never split (source pixels)
+    min_chroma: float = 12.0  # CIELAB chroma a pixel needs to vote (glass, tyres, shadows, grey paint do not)
+    min_colour_distance: float = 60.0  # CIELAB (a, b) distance between the two groups' mean colours
+    min_separation: float = 4.5  # that distance over the groups' pooled std (one car's body, windows and shading: 2.6-3.6)
+    min_share: float = 0.2  # each group holds at least this share of the region's coloured pixels
+    max_column_overlap_car: float = 1.0  # region classified a car: the groups' column ranges may overlap this share of the narrower one
+    max_column_overlap_pedestrian: float = 0.3  # region classified a pedestrian (shirt and trousers are stacked): side by side only
+    min_area: int = 40  # a group's largest piece needs this many source pixels to be a part
+    max_parts: int = 3  # at most this many parts per region
+
+
+@dataclass
 class ClassifyConfig:
     """Car vs pedestrian from the region's oriented box (see ``segtrack.classic.classify``)."""
 
@@ -105,6 +128,7 @@ class ClassicConfig:
     background: BackgroundConfig = field(default_factory=BackgroundConfig)
     blobs: BlobConfig = field(default_factory=BlobConfig)
     split: SplitConfig = field(default_factory=SplitConfig)
+    colour_split: ColourSplitConfig = field(default_factory=ColourSplitConfig)
     classify: ClassifyConfig = field(default_factory=ClassifyConfig)
     tracker: TrackerSettings = field(default_factory=TrackerSettings)
 
@@ -172,6 +196,17 @@ class ClassicConfig:
         need(sp.min_area >= 1, "split.min_area", "an integer >= 1", sp.min_area)
         need(0 <= sp.flow_scale <= 4, "split.flow_scale", "an integer 0..4", sp.flow_scale)
         need(sp.max_parts >= 2, "split.max_parts", "an integer >= 2", sp.max_parts)
+        cs = self.colour_split
+        need(cs.min_region_area >= 1, "colour_split.min_region_area", "an integer >= 1", cs.min_region_area)
+        for key in ("min_chroma", "min_colour_distance", "min_separation"):
+            value = getattr(cs, key)
+            need(value >= 0 and math.isfinite(value), f"colour_split.{key}", "a number >= 0", value)
+        need(0 < cs.min_share <= 0.5, "colour_split.min_share", "a number in (0, 0.5]", cs.min_share)
+        for key in ("max_column_overlap_car", "max_column_overlap_pedestrian"):
+            value = getattr(cs, key)
+            need(0 <= value <= 1, f"colour_split.{key}", "a number in [0, 1]", value)
+        need(cs.min_area >= 1, "colour_split.min_area", "an integer >= 1", cs.min_area)
+        need(cs.max_parts >= 2, "colour_split.max_parts", "an integer >= 2", cs.max_parts)
         need(0 < c.pedestrian_max_area <= 1, "classify.pedestrian_max_area", "a share of the frame in (0, 1]", c.pedestrian_max_area)
         need(c.pedestrian_min_elongation >= 1, "classify.pedestrian_min_elongation", "a number >= 1", c.pedestrian_min_elongation)
         need(0 <= c.pedestrian_max_tilt <= 90, "classify.pedestrian_max_tilt", "degrees 0..90", c.pedestrian_max_tilt)

@@ -6,14 +6,15 @@ optional PNG instance maps, overlay video, ``run.seqmap``, ``summary.json``), sa
 folder, because the tracker emits the same :class:`segtrack.tracking.TrackedObject` stream.
 
 Per sequence the first ``background.bootstrap_frames`` frames are held (the background starts
-from their median), then every frame goes background -> blobs -> motion split (optical flow
-against the previous frame, when a region is large enough) -> classes -> tracker -> writers.
+from their median), then every frame goes through :class:`~segtrack.classic.regions.RegionFinder` (background ->
+blobs -> motion split, with optical flow against the previous frame when a region is large
+enough -> colour split -> classes) -> tracker -> writers.
 ``summary.json`` has the network runner's keys where they apply (``frames``, ``fps``, ``tracks``,
 ``sequences`` with ``frames``, ``size``, ``tracks``, ``objects``, ``skipped_frames``,
 ``frames_lost``, ``ended_early``, ``outputs``), plus ``method: "classic"``, the resolved
 ``config``, per sequence ``track_lengths`` (frames output per track id), ``background_resets``
-``background_realignments`` and ``stage_seconds`` (background, blobs with the motion split,
-tracker, writers).
+``background_realignments`` and ``stage_seconds`` (background, blobs with both splits and the
+classes, tracker, writers).
 """
 
 from __future__ import annotations
@@ -25,13 +26,9 @@ from itertools import chain, islice
 from pathlib import Path
 from typing import Any, Sequence
 
-import cv2
 
-from segtrack.classic.background import BackgroundModel
-from segtrack.classic.blobs import extract_blobs
-from segtrack.classic.classify import classify_blobs
 from segtrack.classic.config import ClassicConfig
-from segtrack.classic.motion import MotionField, flow_window, split_by_motion
+from segtrack.classic.regions import RegionFinder
 from segtrack.classic.tracker import ClassicTracker
 from segtrack.data import CAR, CLASS_NAMES, PEDESTRIAN
 from segtrack.inference.progress import FrameProgress
@@ -118,9 +115,8 @@ def _run_sequence(
     frames_done = objects_written = 0
     first_frame = last_frame = None
     size: tuple[int, int] | None = None
-    background: BackgroundModel | None = None
+    finder: RegionFinder | None = None
     tracker = ClassicTracker(cfg.tracker)
-    motion = MotionField(cfg.split.flow_scale)
     started = time.perf_counter()
     with ExitStack() as stack:
         txt = stack.enter_context(MotsTxtWriter(out / outputs["txt"]))
@@ -130,26 +126,14 @@ def _run_sequence(
         # The background starts from the median of the first frames, so hold them first.
         held = list(islice(frames, max(1, cfg.background.bootstrap_frames)))
         for frame in chain(held, frames):
-            if background is None:
+            if finder is None:
                 size = frame.size
-                background = BackgroundModel(cfg.background, size)
-                t0 = time.perf_counter()
-                if cfg.background.bootstrap_frames > 0:
-                    background.bootstrap([f.image for f in held])
-                stages["background"] += time.perf_counter() - t0
+                finder = RegionFinder(cfg, size)
+                finder.bootstrap([f.image for f in held] if cfg.background.bootstrap_frames > 0 else [])
                 # Rebound, not cleared: the chain still yields them, then lets them go.
                 held = []
             h, w = frame.size
-            t0 = time.perf_counter()
-            fg = background.apply(frame.image)
-            t1 = time.perf_counter()
-            blobs = extract_blobs(fg, (h, w), cfg.blobs)
-            if cfg.split.enabled:
-                classify_blobs(blobs, (h, w), cfg.classify)  # the split leaves pedestrians whole
-                grey = cv2.cvtColor(background.resize(frame.image), cv2.COLOR_RGB2GRAY)
-                flow = motion.next(grey, flow_window(blobs, cfg.split, background.scale))
-                blobs = split_by_motion(blobs, flow, cfg.split, background.scale)
-            classify_blobs(blobs, (h, w), cfg.classify)
+            blobs = finder.find(frame.image).blobs
             t2 = time.perf_counter()
             tracked = tracker.update(frame.image, blobs)
             t3 = time.perf_counter()
@@ -164,8 +148,8 @@ def _run_sequence(
                     video = stack.enter_context(OverlayVideoWriter(out / outputs["video"], src.fps, (h, w)))
                 video.write(renderer.render(frame.image, tracked))
             t4 = time.perf_counter()
-            for key, value in zip(stages, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
-                stages[key] += value
+            stages["tracker"] += t3 - t2
+            stages["writers"] += t4 - t3
             frames_done += 1
             if first_frame is None:
                 first_frame = frame.index
@@ -173,6 +157,9 @@ def _run_sequence(
             bar.update()
     bar.close()
     elapsed = time.perf_counter() - started
+    if finder is not None:
+        stages["background"] = finder.seconds["background"]
+        stages["blobs"] = finder.seconds["blobs"] + finder.seconds["split"]
     return {
         "frames": frames_done,
         "first_frame": first_frame,
@@ -183,8 +170,8 @@ def _run_sequence(
         "tracks": {CLASS_NAMES[c]: sum(1 for k in classes.values() if k == c) for c in (CAR, PEDESTRIAN)},
         "objects": objects_written,
         "track_lengths": {str(k): v for k, v in sorted(lengths.items())},
-        "background_resets": background.resets if background is not None else 0,
-        "background_realignments": background.realignments if background is not None else 0,
+        "background_resets": finder.background.resets if finder is not None else 0,
+        "background_realignments": finder.background.realignments if finder is not None else 0,
         "stage_seconds": stages,
         "skipped_frames": [{"index": c.index, "reason": c.reason} for c in src.corrupt],
         "frames_lost": len(src.corrupt) + (src.ended_early.lost if src.ended_early is not None else 0),
