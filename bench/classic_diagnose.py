@@ -34,6 +34,7 @@ import yaml
 from segtrack.classic import ClassicConfig, ClassicTracker
 from segtrack.classic.blobs import clean_foreground
 from segtrack.classic.regions import RegionFinder
+from segtrack.classic.tracker import DelayedFrames
 from segtrack.data import CAR, PEDESTRIAN, read_mots_txt, read_seqmap
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -122,11 +123,13 @@ def diagnose_sequence(root: Path, name: str, last: int, cfg: ClassicConfig, shee
     finder = RegionFinder(cfg, (h, w))
     finder.bootstrap(images[: cfg.background.bootstrap_frames])
     tracker = ClassicTracker(cfg.tracker)
+    delay = DelayedFrames(tracker.lag)  # with tracker.backfill, outputs reach back n_init - 1 frames
     counts: Counter = Counter()
-    for k, image in enumerate(images):
-        found = finder.find(image)
-        raw, blobs = found.foreground, found.blobs
-        tracked = tracker.update(image, blobs)
+
+    def score(key: tuple[int, np.ndarray, list], tracked: list) -> None:
+        nonlocal counts
+        k, raw, blobs = key
+        image = images[k]
         fg = cv2.resize(clean_foreground(raw, cfg.blobs), (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
         objs = by_frame.get(k, [])
         gt = [(o.class_id, o.decode().astype(bool)) for o in objs if o.class_id in (CAR, PEDESTRIAN)]
@@ -142,6 +145,14 @@ def diagnose_sequence(root: Path, name: str, last: int, cfg: ClassicConfig, shee
             ], axis=1)
             sheets.mkdir(parents=True, exist_ok=True)
             cv2.imwrite(str(sheets / f"{name}_{k:03d}.png"), cv2.cvtColor(row, cv2.COLOR_RGB2BGR))
+
+    for k, image in enumerate(images):
+        found = finder.find(image)
+        tracked = tracker.update(image, found.blobs)
+        for key, ready in delay.push((k, found.foreground, found.blobs), tracked, tracker.backfilled):
+            score(key, ready)
+    for key, ready in delay.flush():
+        score(key, ready)
     return counts
 
 

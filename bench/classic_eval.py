@@ -71,8 +71,12 @@ def main(argv: list[str] | None = None) -> int:
     runs = {name: merged(base, extra) for name, extra in VARIANTS.items()} if args.variants else {"classic": base}
     rows = {}
     if args.reference:
-        ref = json.loads(Path(args.reference).read_text())
-        rows["reference"] = {c: {k: ref[c][k] for k in KEYS} for c in ("car", "pedestrian")}
+        try:
+            ref = json.loads(Path(args.reference).read_text())
+            rows["reference"] = {c: {k: ref[c][k] for k in KEYS} for c in ("car", "pedestrian")}
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            parser.error(f"--reference {args.reference}: expected a `segtrack eval --json` report with car and "
+                         f"pedestrian {', '.join(KEYS)} ({type(err).__name__}: {err})")
     for name, config in runs.items():
         report, fps = score(args.root, args.seqmap, config)
         rows[name] = {c: {k: report[c][k] for k in KEYS} for c in ("car", "pedestrian")}

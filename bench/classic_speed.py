@@ -26,6 +26,7 @@ import yaml
 
 from segtrack.classic import ClassicConfig, ClassicTracker
 from segtrack.classic.regions import RegionFinder
+from segtrack.classic.tracker import DelayedFrames
 from segtrack.inference.writers import MotsTxtWriter, OverlayRenderer, OverlayVideoWriter
 
 def track_frames(frames: list[np.ndarray], cfg: ClassicConfig) -> dict:
@@ -37,16 +38,19 @@ def track_frames(frames: list[np.ndarray], cfg: ClassicConfig) -> dict:
     bootstrap = time.perf_counter() - t0
     finder.seconds["background"] = 0.0
     tracker = ClassicTracker(cfg.tracker)
+    delay = DelayedFrames(tracker.lag)  # with tracker.backfill, outputs reach back n_init - 1 frames
     tracker_s = 0.0
     cpu_start = time.process_time()
     outputs = []
-    lengths: dict[int, int] = {}
-    for image in frames:
+    for index, image in enumerate(frames):
         blobs = finder.find(image).blobs
         a = time.perf_counter()
         tracked = tracker.update(image, blobs)
+        outputs += [ready for _, ready in delay.push(index, tracked, tracker.backfilled)]
         tracker_s += time.perf_counter() - a
-        outputs.append(tracked)
+    outputs += [ready for _, ready in delay.flush()]
+    lengths: dict[int, int] = {}
+    for tracked in outputs:
         for obj in tracked:
             lengths[obj.track_id] = lengths.get(obj.track_id, 0) + 1
     # CPU time of this process: what the stages cost when other programs share the cores.

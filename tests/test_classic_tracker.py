@@ -93,20 +93,38 @@ CAR_OBJ = {"x": 10, "y": 30, "w": 24, "h": 10, "vx": 3.0, "vy": 0.0, "colour": (
 PED_OBJ = {"x": 150, "y": 50, "w": 6, "h": 18, "vx": -1.0, "vy": 0.0, "colour": (30, 30, 220)}
 
 
-def test_known_moving_blobs_give_exact_tracks(tmp_path):
+@pytest.mark.parametrize("backfill", [False, True])
+def test_known_moving_blobs_give_exact_tracks(tmp_path, backfill):
     images, truth = render(40, [CAR_OBJ, PED_OBJ])
-    summary, out = run(tmp_path, images, n_init=2)
+    summary, out = run(tmp_path, images, n_init=2, backfill=backfill)
     ids = {tid for objs in out.values() for tid in objs}
     assert ids == {1, 2}
     assert summary["tracks"] == {"car": 1, "pedestrian": 1}
-    # n_init = 2: every frame from the second on has both objects, each with its true mask.
-    for f in range(1, 40):
+    # n_init = 2: confirmed in the second frame; with backfill the first frame is written too.
+    first = 0 if backfill else 1
+    for f in range(first, 40):
         assert set(out[f]) == {1, 2}, f
         by_class = {cls: mask for cls, mask in out[f].values()}
         assert iou(by_class[CAR], truth[f][0]) >= 0.9, f
         assert iou(by_class[PEDESTRIAN], truth[f][1]) >= 0.8, f
-    assert 0 not in out  # not yet confirmed in the first frame
-    assert summary["sequences"]["seq"]["track_lengths"] == {"1": 39, "2": 39}
+    assert backfill or 0 not in out  # not yet confirmed in the first frame
+    assert summary["sequences"]["seq"]["track_lengths"] == {"1": 40 - first, "2": 40 - first}
+
+
+@pytest.mark.parametrize("n_init", [2, 3, 4])
+def test_backfill_writes_a_confirmed_targets_first_frames_and_never_a_short_flash(tmp_path, n_init):
+    # The car drives all along; a second object shows for n_init - 1 frames only (from frame 10).
+    flash = {"x": 120, "y": 60, "w": 20, "h": 10, "vx": 0.0, "vy": 0.0, "colour": (40, 200, 60)}
+    images, truth = render(30, [CAR_OBJ])
+    shown, _ = render(30, [CAR_OBJ, flash])
+    images = images[:10] + shown[10:10 + n_init - 1] + images[10 + n_init - 1:]
+    summary, out = run(tmp_path, images, n_init=n_init, backfill=True)
+    assert {tid for objs in out.values() for tid in objs} == {1}
+    assert sorted(out) == list(range(30))  # from frame 0 on, though confirmed in frame n_init - 1
+    for f in range(30):
+        assert iou(out[f][1][1], truth[f][0]) >= 0.9, f
+    _, plain = run(tmp_path / "plain", images, n_init=n_init, backfill=False)
+    assert sorted(plain) == list(range(n_init - 1, 30))
 
 
 @pytest.mark.parametrize("association,mean_shift", [("hungarian", True), ("hungarian", False), ("jpda", True), ("jpda", False)])
@@ -137,8 +155,9 @@ def test_sudden_light_change_does_not_flood_the_output(tmp_path):
     images = [img if t < 20 else (img.astype(np.float32) * 0.6).astype(np.uint8) for t, img in enumerate(images)]
     summary, out = run(tmp_path, images, bootstrap=15, n_init=2)
     assert {tid for objs in out.values() for tid in objs} == {1}
-    assert all(len(out[f]) == 1 and iou(out[f][1][1], truth[f][0]) >= 0.85 for f in range(11, 40))
-    assert set(out) == set(range(11, 40))
+    # n_init 2 with backfill (the default): written from the car's first frame, 10.
+    assert all(len(out[f]) == 1 and iou(out[f][1][1], truth[f][0]) >= 0.85 for f in range(10, 40))
+    assert set(out) == set(range(10, 40))
     assert summary["sequences"]["seq"]["background_resets"] == 0  # the gain absorbed it: 0 frames to adapt
 
 

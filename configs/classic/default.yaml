@@ -45,7 +45,8 @@ classify:                   # pedestrian = small + elongated + upright; everythi
 tracker:
   association: jpda         # jpda | hungarian (one-to-one on box IoU)
   mean_shift: true          # colour mean-shift cue fused in the EKF (carries targets through merges)
-  n_init: 2                 # matched frames in a row before a target is output
+  n_init: 3                 # matched frames in a row before a target is output (chosen on 48 train clips with backfill)
+  backfill: true            # once confirmed, a target's tentative frames are output too: written output lags n_init - 1 frames
   keep_alive: 5             # frames a confirmed target may be missed and keep its id
   min_iou: 0.1              # box IoU a prediction and a region need to match
   gate: 9.21                # squared Mahalanobis gate on the centre (chi-square 99 %, 2 dof)

@@ -106,7 +106,8 @@ class TrackerSettings:
 
     association: str = "jpda"  # jpda | hungarian
     mean_shift: bool = True  # a colour-histogram mean-shift measurement beside the blob's
-    n_init: int = 2  # consecutive matched frames before a track is output
+    n_init: int = 3  # consecutive matched frames before a track is output (train: 3 with backfill, 2 without)
+    backfill: bool = True  # once confirmed, also output a track's n_init - 1 tentative frames (output lags n_init - 1 frames)
     keep_alive: int = 5  # frames a confirmed track may go unmatched and keep its id
     min_iou: float = 0.1  # smallest box IoU of a prediction and a region that may match
     gate: float = 9.21  # squared Mahalanobis gate on the centre (chi-square 99 %, 2 dof)

@@ -29,7 +29,7 @@ from typing import Any, Sequence
 
 from segtrack.classic.config import ClassicConfig
 from segtrack.classic.regions import RegionFinder
-from segtrack.classic.tracker import ClassicTracker
+from segtrack.classic.tracker import ClassicTracker, DelayedFrames
 from segtrack.data import CAR, CLASS_NAMES, PEDESTRIAN
 from segtrack.inference.progress import FrameProgress
 from segtrack.inference.run_summary import add_sequence, finish_run, input_paths
@@ -122,21 +122,11 @@ def _run_sequence(
         txt = stack.enter_context(MotsTxtWriter(out / outputs["txt"]))
         png = PngInstanceWriter(out / outputs["png"]) if write_png else None
         video: OverlayVideoWriter | None = None
-        frames = iter(src)
-        # The background starts from the median of the first frames, so hold them first.
-        held = list(islice(frames, max(1, cfg.background.bootstrap_frames)))
-        for frame in chain(held, frames):
-            if finder is None:
-                size = frame.size
-                finder = RegionFinder(cfg, size)
-                finder.bootstrap([f.image for f in held] if cfg.background.bootstrap_frames > 0 else [])
-                # Rebound, not cleared: the chain still yields them, then lets them go.
-                held = []
+        delay = DelayedFrames(tracker.lag)
+
+        def write(frame: Any, tracked: list) -> None:
+            nonlocal objects_written, video, first_frame, last_frame
             h, w = frame.size
-            blobs = finder.find(frame.image).blobs
-            t2 = time.perf_counter()
-            tracked = tracker.update(frame.image, blobs)
-            t3 = time.perf_counter()
             objects_written += txt.write_frame(frame.index, tracked, h, w)
             for obj in tracked:
                 lengths[obj.track_id] = lengths.get(obj.track_id, 0) + 1
@@ -147,14 +137,34 @@ def _run_sequence(
                 if video is None:
                     video = stack.enter_context(OverlayVideoWriter(out / outputs["video"], src.fps, (h, w)))
                 video.write(renderer.render(frame.image, tracked))
-            t4 = time.perf_counter()
-            stages["tracker"] += t3 - t2
-            stages["writers"] += t4 - t3
-            frames_done += 1
             if first_frame is None:
                 first_frame = frame.index
             last_frame = frame.index
+
+        frames = iter(src)
+        # The background starts from the median of the first frames, so hold them first.
+        held = list(islice(frames, max(1, cfg.background.bootstrap_frames)))
+        for frame in chain(held, frames):
+            if finder is None:
+                size = frame.size
+                finder = RegionFinder(cfg, size)
+                finder.bootstrap([f.image for f in held] if cfg.background.bootstrap_frames > 0 else [])
+                # Rebound, not cleared: the chain still yields them, then lets them go.
+                held = []
+            blobs = finder.find(frame.image).blobs
+            t2 = time.perf_counter()
+            tracked = tracker.update(frame.image, blobs)
+            t3 = time.perf_counter()
+            for ready, objects in delay.push(frame, tracked, tracker.backfilled):
+                write(ready, objects)
+            stages["tracker"] += t3 - t2
+            stages["writers"] += time.perf_counter() - t3
+            frames_done += 1
             bar.update()
+        t3 = time.perf_counter()
+        for ready, objects in delay.flush():
+            write(ready, objects)
+        stages["writers"] += time.perf_counter() - t3
     bar.close()
     elapsed = time.perf_counter() - started
     if finder is not None:

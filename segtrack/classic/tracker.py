@@ -23,7 +23,10 @@ Every frame, :meth:`ClassicTracker.update`:
 6. starts a tentative target for every remaining region; a target is output (a
    :class:`segtrack.tracking.TrackedObject`) once it has been matched in ``n_init`` consecutive
    frames, and deleted when tentative and missed, or confirmed and missed for more than
-   ``keep_alive`` frames.
+   ``keep_alive`` frames. With ``backfill`` the frames a target was tentative in are output too
+   once it is confirmed (:attr:`ClassicTracker.backfilled`; :class:`DelayedFrames` holds the
+   written output back ``n_init - 1`` frames for them), so a confirmed object is not missing
+   its first frames, while a region seen fewer than ``n_init`` frames is still never output.
 
 Output masks are regions or parts of one, so they are disjoint. Ids start at 1 per tracker and
 are never reused. The class of a target is the majority of its own regions' classes.
@@ -65,6 +68,8 @@ class ClassicTrack:
         self.confirmed = False
         self.mask: np.ndarray | None = blob.mask
         self.box = blob.box.copy()
+        #: (mask, box) of each frame matched while tentative (kept only with ``backfill``).
+        self.tentative: list[tuple[np.ndarray, np.ndarray]] = [(blob.mask, self.box)]
 
     @property
     def class_id(self) -> int:
@@ -135,6 +140,14 @@ class ClassicTracker:
         self.ekf = PlaneEKF(homography, cfg.acceleration_std)
         self.tracks: list[ClassicTrack] = []
         self._next_id = 1
+        #: After :meth:`update`, with ``backfill``: ``(frames_ago, object)`` for every frame before this
+        #: one in which a target confirmed in this frame was matched while tentative.
+        self.backfilled: list[tuple[int, TrackedObject]] = []
+
+    @property
+    def lag(self) -> int:
+        """Frames by which :attr:`backfilled` objects reach back: ``n_init - 1`` with ``backfill``, else 0."""
+        return self.cfg.n_init - 1 if self.cfg.backfill else 0
 
     def _blob_noise(self, track: ClassicTrack | None, blob: Blob) -> np.ndarray:
         change = 0.0 if track is None else abs(blob.area - track.area) / max(track.area, 1.0)
@@ -149,6 +162,7 @@ class ClassicTracker:
     def update(self, image: np.ndarray, blobs: list[Blob]) -> list[TrackedObject]:
         """Track one frame: ``image`` RGB ``uint8 [H, W, 3]``, ``blobs`` its classified regions."""
         cfg = self.cfg
+        self.backfilled = []
         for t in self.tracks:
             t.mean, t.cov = self.ekf.predict(t.mean, t.cov)
             t.mask = None
@@ -281,8 +295,16 @@ class ClassicTracker:
         t.hits += 1
         t.frames += 1
         t.misses = 0
-        if t.hits >= self.cfg.n_init:
+        if not t.confirmed and t.hits >= self.cfg.n_init:
             t.confirmed = True
+            if self.cfg.backfill:
+                # Its tentative frames were consecutive (a tentative target is dropped when missed).
+                held = len(t.tentative)
+                for k, (past_mask, past_box) in enumerate(t.tentative):
+                    self.backfilled.append((held - k, TrackedObject(t.track_id, t.class_id, t.hits / t.frames, past_mask, past_box)))
+            t.tentative = []
+        elif not t.confirmed and self.cfg.backfill:
+            t.tentative.append((mask, t.box))
 
     def _start(self, image: np.ndarray, blob: Blob) -> ClassicTrack:
         mean, cov = self.ekf.initiate(blob.center, self.cfg.blob_std, _VELOCITY_STD)
@@ -290,4 +312,42 @@ class ClassicTracker:
         t = ClassicTrack(self._next_id, blob, mean, cov, model)
         self._next_id += 1
         t.confirmed = self.cfg.n_init <= 1
+        if t.confirmed or not self.cfg.backfill:
+            t.tentative = []
         return t
+
+
+class DelayedFrames:
+    """Holds each frame's objects ``lag`` frames so that :attr:`ClassicTracker.backfilled` can still
+    join them; with ``lag`` 0 every frame is ready at once.
+
+    :meth:`push` takes a frame's key (anything: an index, a frame), its objects and the tracker's
+    backfilled ``(frames_ago, object)`` pairs and returns the frames that are ready, oldest first,
+    as ``(key, objects)``; :meth:`flush` returns the rest at the end. A backfilled object keeps
+    only the pixels no object of its frame has (outputs stay disjoint) and is dropped if none
+    are left.
+    """
+
+    def __init__(self, lag: int) -> None:
+        self.lag = lag
+        self._frames: list[tuple[object, list[TrackedObject]]] = []
+
+    def push(self, key: object, objects: list[TrackedObject], backfilled: list[tuple[int, TrackedObject]]) -> list[tuple[object, list[TrackedObject]]]:
+        for ago, obj in backfilled:
+            if not 1 <= ago <= len(self._frames):
+                continue
+            held = self._frames[-ago][1]
+            mask = obj.mask
+            for other in held:
+                mask &= ~other.mask
+            if mask.any():
+                held.append(TrackedObject(obj.track_id, obj.class_id, obj.score, mask, tight_box(mask)))
+                held.sort(key=lambda o: o.track_id)
+        self._frames.append((key, objects))
+        ready = self._frames[: max(0, len(self._frames) - self.lag)]
+        self._frames = self._frames[len(ready):]
+        return ready
+
+    def flush(self) -> list[tuple[object, list[TrackedObject]]]:
+        ready, self._frames = self._frames, []
+        return ready

@@ -27,7 +27,7 @@ DEFAULT_GRID: dict[str, list[Any]] = {
     "split.min_speed_difference": [0.5, 1.0, 1.5],
     "tracker.association": ["jpda", "hungarian"],
     "tracker.mean_shift": [True, False],
-    "tracker.n_init": [1, 2],
+    "tracker.n_init": [1, 2, 3],
     "classify.pedestrian_min_elongation": [1.3, 1.6, 2.0],
     "tracker.merge_overlap": [0.2, 0.3, 0.5],
 }
