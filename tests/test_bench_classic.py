@@ -4,29 +4,17 @@ outputs agree with it."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
-from types import ModuleType
 
 import pytest
+from bench_module import load_bench
 
 from segtrack.classic import track_classic_source
 from segtrack.data import CAR, PEDESTRIAN
 from segtrack.data.mots_txt import read_mots_txt
 from segtrack.data.seqmap import read_seqmap
 from segtrack.synth import generate_procedural
-
-BENCH = Path(__file__).resolve().parents[1] / "bench"
-
-
-def _load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCH / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory) -> Path:
@@ -36,7 +24,7 @@ def dataset(tmp_path_factory) -> Path:
 
 @pytest.mark.parametrize("colour", [False, True])
 def test_diagnose_sorts_every_object_once_and_finds_what_segtrack_track_finds(dataset: Path, tmp_path: Path, colour: bool):
-    diagnose = _load("classic_diagnose")
+    diagnose = load_bench("classic_diagnose")
     seqmap = dataset / "seqmaps" / "train.seqmap"
     report = tmp_path / "diag.json"
     assert diagnose.main(["--root", str(dataset), "--seqmap", str(seqmap), "--json", str(report),
@@ -55,7 +43,7 @@ def test_diagnose_sorts_every_object_once_and_finds_what_segtrack_track_finds(da
 
 
 def test_speed_reports_every_stage_and_the_ratio_to_a_baseline_run(car_video: Path, capsys: pytest.CaptureFixture[str]):
-    speed = _load("classic_speed")
+    speed = load_bench("classic_speed")
     assert speed.main(["--video", str(car_video), "--frames", "40", "--json", "--set", "colour_split.enabled=true",
                        "--baseline-set", "colour_split.enabled=false"]) == 0
     result = json.loads(capsys.readouterr().out)

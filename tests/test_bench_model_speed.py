@@ -4,26 +4,17 @@ the configs' shipped test-time counts."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 from pathlib import Path
-from types import ModuleType
 
 import pytest
+from bench_module import load_bench
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(f"bench_{name}", REPO / "bench" / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-model_speed = _load("model_speed")
+model_speed = load_bench("model_speed")
 TINY = ["--no-table", "--no-export", "--e2e-height", "64", "--e2e-width", "128", "--e2e-window", "2",
         "--e2e-rois", "4", "--e2e-detections", "4"]
 

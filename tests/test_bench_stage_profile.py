@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import shutil
@@ -11,9 +10,9 @@ import subprocess
 import sys
 import warnings
 from pathlib import Path
-from types import ModuleType
 
 import pytest
+from bench_module import load_bench
 import yaml
 
 from segtrack.synth import generate_procedural
@@ -22,17 +21,11 @@ REPO = Path(__file__).resolve().parents[1]
 BENCH = REPO / "bench"
 
 
-def _load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCH / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
-stage_profile = _load("stage_profile")
-train_speed = _load("train_speed")
-gpu_report = _load("gpu_report")
+stage_profile = load_bench("stage_profile")
+train_speed = load_bench("train_speed")
+gpu_report = load_bench("gpu_report")
 
 
 def test_stage_profile_reports_every_stage_of_both_configs_and_totals_are_their_sums(

@@ -9,7 +9,6 @@ around 1/3, so the median score splits the detections in two).
 
 from __future__ import annotations
 
-import importlib.util
 import itertools
 import json
 from pathlib import Path
@@ -17,6 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from bench_module import load_bench
 import torch
 import yaml
 
@@ -156,17 +156,8 @@ def test_min_score_outside_zero_one_is_refused(bad: float) -> None:
         check_min_score(bad)
 
 
-def _load_bench(name: str):
-    path = Path(__file__).resolve().parents[1] / "bench" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(f"bench_{name}", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_stage_profile_floor_column_reaches_the_network(car_video: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    stage_profile = _load_bench("stage_profile")
+    stage_profile = load_bench("stage_profile")
     argv = ["--config", "cfg9", "--height", "64", "--width", "128", "--window", "2", "--reps", "1", "--warmup", "0",
             "--rois", "4", "--detections", "4", "--video", str(car_video), "--score-floor", "1.0", "--json"]
     assert stage_profile.main(argv) == 0
@@ -178,7 +169,7 @@ def test_stage_profile_floor_column_reaches_the_network(car_video: Path, capsys:
 
 
 def test_layout_study_configs_change_only_layout_seed_and_paths(tmp_path: Path) -> None:
-    layout_study = _load_bench("layout_study")
+    layout_study = load_bench("layout_study")
     base_path = Path(__file__).resolve().parents[1] / "configs" / "replay_cpu.yaml"
     base = yaml.safe_load(base_path.read_text())
     assert layout_study.main(["configs", "--out", str(tmp_path), "--layouts", "fpn", "--seeds", "1",

@@ -3,28 +3,22 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from bench_module import load_bench
 from pycocotools import mask as mask_utils
 
 from segtrack.data import MotsSequence, read_mots_txt
 from segtrack.metrics import evaluate
 from segtrack.tracking import TrackerConfig
 
-BENCH = Path(__file__).resolve().parents[1] / "bench" / "oracle_tracking.py"
 FRAMES = 40
 
 
 def _bench():
-    spec = importlib.util.spec_from_file_location("oracle_tracking", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("oracle_tracking", module)  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
+    return load_bench("oracle_tracking")
 
 
 @pytest.fixture(scope="module")
